@@ -23,7 +23,9 @@ class DiscriminatorLoss(nn.Module):
         group: agent group.
         encoder: optional f_β (e.g. a :class:`~torchrl_crowd.modules.TrajectoryEncoder`). When
             given, the features are recomputed *with gradients* so L_ce also trains f_β (eq. 6);
-            otherwise the batch's ``(G, "feature")`` is used as data.
+            otherwise the batch's ``(G, "feature")`` is used as data. Ignored when the
+            discriminator reads ``(G, "motion")`` (``Discriminator(input="motion")``): that input is
+            a fixed function of positions, read from the batch, and L_ce does not reach f_β.
         latent_index_key: the integer code (default ``(G, "observation", "latent_index")``).
     """
 
@@ -54,11 +56,33 @@ class DiscriminatorLoss(nn.Module):
             accuracy = ((logits.argmax(-1) == code).to(logits.dtype) * weight).sum() / count
         return TensorDict({"loss_discriminator": loss, "accuracy": accuracy})
 
+    @property
+    def reads_feature(self) -> bool:
+        """Whether the discriminator reads f_β (so the actor's features serve it) rather than a batch entry."""
+        return self.discriminator.in_keys[0] == (self.group, "feature")
+
+    def from_batch(self, batch: TensorDictBase, feature: torch.Tensor | None = None) -> TensorDict:
+        """Loss on a minibatch: on ``feature`` (f_β recomputed by the caller, with gradients) when the
+        discriminator reads f_β, else on the minibatch's own input entry (e.g. ``(G, "motion")``)."""
+        code = batch.get(self.latent_index_key, None)
+        if code is None:
+            raise KeyError(f"DiscriminatorLoss: {self.latent_index_key} missing; add the LatentCode transform.")
+        if not self.reads_feature or feature is None:
+            key = self.discriminator.in_keys[0]
+            feature = batch.get(key, None)
+            if feature is None:
+                hint = ("add the MotionFeature transform to the env" if key[-1] == "motion"
+                        else "pass the features or an encoder")
+                raise KeyError(f"DiscriminatorLoss: {key} missing from the batch; {hint}.")
+        return self.from_features(feature, code, agent_mask(batch, self.group))
+
     def forward(self, batch: TensorDictBase) -> TensorDict:
         """Returns ``TensorDict(loss_discriminator, accuracy)`` for a batch ``[..., (T)]``."""
         code = batch.get(self.latent_index_key, None)
         if code is None:
             raise KeyError(f"DiscriminatorLoss: {self.latent_index_key} missing; add the LatentCode transform.")
+        if not self.reads_feature:
+            return self.from_batch(batch)
         if self.encoder is not None:
             with set_recurrent_mode(batch.ndim >= 2 and getattr(self.encoder, "recurrent", False)):
                 feature = self.encoder(batch.clone(False)).get((self.group, "feature"))

@@ -2,6 +2,7 @@
 
 from torchrl_crowd.transforms.discriminator_reward import DiscriminatorReward
 from torchrl_crowd.transforms.latent_code import LatentCode
+from torchrl_crowd.transforms.motion_feature import MOTION_FEATURES, MotionFeature, motion_features
 from torchrl_crowd.transforms.scan_stack import ScanStack
 from torchrl_crowd.transforms.crowd_driver import CrowdDriver
 from torchrl_crowd.transforms.kinematic_map import KinematicMap, pedestrian_kinematic_map

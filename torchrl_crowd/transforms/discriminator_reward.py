@@ -22,7 +22,9 @@ class DiscriminatorReward(Transform):
     ``s_t = f_β(τ_t)`` is the trajectory feature ``(G, "feature")`` the policy computed for the
     step (eq. 5 with τ_t = o_{0:t}), so the reward costs one small MLP and no extra encoder pass.
     The reward is computed under ``torch.no_grad``: it never sends gradients into the
-    discriminator (which learns only from its cross-entropy).
+    discriminator (which learns only from its cross-entropy). A discriminator reading the
+    onlooker's view ``(G, "motion")`` (``Discriminator(input="motion")``) is scored on the
+    *next* state's motion, where the action led: ``("next", G, "motion")``.
 
     Two uses:
 
@@ -47,7 +49,10 @@ class DiscriminatorReward(Transform):
             )
         self.n_codes = int(n_codes)
         self.group = group
-        self.feature_key = (group, "feature")
+        # f_β(τ_t) is the feature of the step the action was taken in; the onlooker's view
+        # (G, "motion") is read where the action led, s_{t+1} (DIAYN's r(s_{t+1}))
+        self.feature_key = discriminator.in_keys[0]
+        self.reads_next = self.feature_key[-1] == "motion"
         self.latent_index_key = (
             (group, "observation", "latent_index") if latent_index_key is None else latent_index_key
         )
@@ -63,20 +68,20 @@ class DiscriminatorReward(Transform):
             r_aux = torch.where(mask, r_aux, torch.zeros_like(r_aux))
         return r_aux
 
-    def _inputs(self, tensordict: TensorDictBase):
-        feature = tensordict.get(self.feature_key, None)
+    def _inputs(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase | None = None):
+        source = (tensordict.get("next") if next_tensordict is None else next_tensordict) if self.reads_next else tensordict
+        feature = source.get(self.feature_key, None)
         code = tensordict.get(self.latent_index_key, None)
         if feature is None:
-            raise KeyError(
-                f"DiscriminatorReward: {self.feature_key} missing; the policy must start with a "
-                "TrajectoryEncoder writing the trajectory feature."
-            )
+            hint = ("add the MotionFeature transform to the env" if self.reads_next
+                    else "the policy must start with a TrajectoryEncoder writing the trajectory feature")
+            raise KeyError(f"DiscriminatorReward: {self.feature_key} missing; {hint}.")
         if code is None:
             raise KeyError(f"DiscriminatorReward: {self.latent_index_key} missing; add the LatentCode transform.")
         return feature, code
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        feature, code = self._inputs(tensordict)
+        feature, code = self._inputs(tensordict, next_tensordict)
         next_tensordict.set(self.reward_key, self.reward(feature, code, agent_mask(tensordict, self.group)))
         return next_tensordict
 
