@@ -76,3 +76,25 @@ def test_resume_skips_a_torn_metrics_row_with_a_warning(tmp_path):
     assert [row["iteration"] for row in logger.rows] == ["1"]
     logger = CSVLogger(path, resume_from_iteration=2)
     assert [row["iteration"] for row in logger.rows] == ["1", "2"]
+
+
+def test_torchrl_loggers_get_grouped_names_and_the_csv_stays_flat(tmp_path):
+    from torchrl.record.loggers import CSVLogger as TorchRLCSVLogger
+
+    from torchrl_crowd.logging import grouped_name
+
+    mirror = TorchRLCSVLogger(exp_name="mirror", log_dir=str(tmp_path / "mirror"))
+    logger = RunLogger(tmp_path, backends=["csv"], config={"run": {"learner": "robot"}}, loggers=[mirror])
+    logger.log(1, {"frames": 64, "success_rate": 0.5, "loss_objective": 0.25, "agent_steps_per_s": 10.0,
+                   "v_star": float("nan")})
+    logger.close()
+    assert list(_rows(tmp_path / "metrics.csv")[0]) == ["iteration", "frames", "success_rate", "loss_objective",
+                                                         "agent_steps_per_s", "v_star"]
+    scalars = {p.relative_to(tmp_path / "mirror" / "mirror" / "scalars").with_suffix("").as_posix()
+               for p in (tmp_path / "mirror").rglob("*.csv")}
+    assert scalars == {"counters/frames", "collection/robot/success_rate", "train/robot/loss_objective",
+                       "timers/agent_steps_per_s"}  # NaN ("not measured") is not logged
+    assert grouped_name("lambda", "humans") == "train/humans/lambda"
+    assert grouped_name("eval/success", "humans") == "eval/success"
+    with pytest.raises(LoggerError, match="log_metrics"):
+        RunLogger(tmp_path, loggers=[object()])

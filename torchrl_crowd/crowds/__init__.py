@@ -1,5 +1,5 @@
 """torchrl_crowd.crowds"""
-from torchrl_crowd.crowds.base import CrowdModel
+from torchrl_crowd.crowds.base import CrowdModel, EnvMismatchError
 from torchrl_crowd.crowds.constant_velocity import ConstantVelocity
 from torchrl_crowd.crowds.orca import ORCA
 from torchrl_crowd.crowds.pt_orca import PTORCA
@@ -27,4 +27,13 @@ def get(name: str, **kwargs) -> CrowdModel:
         raise ValueError(f"unknown crowd model {name!r}; choose from {sorted(_BUILDERS)}")
     return _BUILDERS[name](**kwargs)
 from .learned import LearnedCrowd
-from .zoo import export_to_zoo, list_zoo
+from .zoo import list_zoo
+
+
+def __getattr__(name: str):
+    # writing the zoo needs checkpoints, recipes and eval (torchrl_crowd.zoo_export): imported on first use
+    if name == "export_to_zoo":
+        from torchrl_crowd.zoo_export import export_to_zoo
+
+        return export_to_zoo
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,4 +1,4 @@
-"""The model zoo: trained crowds shipped inside the package, loadable by name.
+"""The model zoo's registry: trained crowds shipped inside the package, their names and model cards.
 
 A zoo model is two files under ``torchrl_crowd/zoo/``:
 
@@ -13,7 +13,11 @@ A zoo model is two files under ``torchrl_crowd/zoo/``:
 
 Names may be nested: ``"proposed_3c/circle_cross"`` is ``zoo/proposed_3c/circle_cross.pt``.
 
-Command line::
+This module reads the zoo (names, cards, the docs tables) and depends only on the crowd layer.
+Writing a model into it from a training run, and measuring its card's figures, needs the
+checkpoints, recipes and evaluation: :func:`torchrl_crowd.zoo_export.export_to_zoo` and
+:func:`torchrl_crowd.zoo_export.evaluate_for_card` (both names still import from here). The command
+line is :mod:`torchrl_crowd._cli.zoo`::
 
     torchrl-crowd zoo export RUN_DIR NAME [--evaluate] [--episodes 500]
     torchrl-crowd zoo list
@@ -26,13 +30,10 @@ Example:
 """
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
 import re
-import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -40,8 +41,12 @@ import torch
 
 from torchrl_crowd.crowds import learned
 
-__all__ = ["export_to_zoo", "list_zoo", "read_card", "update_card", "cards_table", "head_on_table", "write_table",
-           "zoo_dir", "ZooError", "evaluate_for_card", "main"]
+__all__ = ["list_zoo", "read_card", "update_card", "cards_table", "head_on_table", "write_table", "zoo_dir",
+           "ZooError", "FORMAT"]
+
+#: names that moved out of the registry, still importable from here: name -> module holding it
+_MOVED = {"export_to_zoo": "torchrl_crowd.zoo_export", "evaluate_for_card": "torchrl_crowd.zoo_export",
+          "main": "torchrl_crowd._cli.zoo"}
 
 #: Format tag written into every zoo file.
 FORMAT = "torchrl_crowd.zoo/1"
@@ -74,18 +79,6 @@ def _check_name(name: str) -> str:
     return name
 
 
-def _source_checkpoint(checkpoint_or_run_dir: str | os.PathLike) -> Path:
-    path = Path(checkpoint_or_run_dir)
-    if path.is_dir():
-        path = path / "checkpoints" / "last.pt"
-    if not path.is_file():
-        raise ZooError(
-            f"export_to_zoo: no checkpoint at {str(path)!r}. Fix: pass a run directory of `torchrl-crowd train` "
-            f"(it holds checkpoints/last.pt) or a checkpoint file."
-        )
-    return path
-
-
 def _json_value(key: str, value: Any) -> Any:
     """``value`` as plain JSON (numbers, strings, bools, None, lists, dicts); non-finite floats become None."""
     if isinstance(value, torch.Tensor):
@@ -104,110 +97,6 @@ def _json_value(key: str, value: Any) -> Any:
                    f"lists or dicts.")
 
 
-def _training_window(state: dict) -> dict[str, float | None]:
-    """Success / collision / timeout rates of the checkpoint's success window (training episodes)."""
-    window = state.get("window") or []
-    finished = sum(c["finished"] for c in window)
-    if not finished:
-        return {"train_success_rate": None, "train_collision_rate": None, "train_episodes_in_window": 0}
-    return {"train_success_rate": sum(c["success"] for c in window) / finished,
-            "train_collision_rate": sum(c["collision"] for c in window) / finished,
-            "train_episodes_in_window": int(finished)}
-
-
-def export_to_zoo(checkpoint_or_run_dir: str | os.PathLike, name: str, *, half: bool = True,
-                  card_extra: dict[str, Any] | None = None, directory: str | os.PathLike | None = None,
-                  overwrite: bool = False) -> Path:
-    """Write a training checkpoint into the zoo as ``NAME.pt`` + ``NAME.json`` (model card).
-
-    Args:
-        checkpoint_or_run_dir: a run directory (its ``checkpoints/last.pt``) or a checkpoint file.
-        name: zoo name, ``/``-separated (``"proposed_3c/circle_cross"``).
-        half: store floating weights in fp16 (half the size; ``LearnedCrowd.load`` casts them back
-            to fp32). Raises when a weight does not fit fp16's range.
-        card_extra: measured figures to put in the card under ``"evaluation"`` (JSON data, e.g. the
-            dicts returned by :func:`torchrl_crowd.eval.crowd_success`).
-        directory: zoo root (default :func:`zoo_dir`, the package's ``torchrl_crowd/zoo``).
-        overwrite: replace an existing model of that name.
-
-    Returns:
-        The path of the written ``NAME.pt``.
-
-    Raises:
-        ZooError: bad name, missing or non-training checkpoint, existing target without
-            ``overwrite``, fp16 overflow, card data that is not JSON.
-    """
-    from torchrl_crowd.hooks.checkpoint import Checkpointer
-    from torchrl_crowd.recipes import load_recipe_dict
-
-    _check_name(name)
-    source = _source_checkpoint(checkpoint_or_run_dir)
-    root = Path(directory) if directory is not None else zoo_dir()
-    target = root / f"{name}.pt"
-    card_path = root / f"{name}.json"
-    if not overwrite and (target.exists() or card_path.exists()):
-        raise ZooError(f"export_to_zoo: {target} already exists. Fix: pass overwrite=True (CLI: --overwrite) or "
-                       f"choose another name.")
-    extra = _json_value("card_extra", dict(card_extra or {}))
-    state = Checkpointer.load(source)
-    if "recipe" not in state or "model" not in state:
-        raise ZooError(f"export_to_zoo: {source} is not a training checkpoint (no recipe / model).")
-    recipe = load_recipe_dict(state["recipe"], source=str(source))  # validates it as LearnedCrowd.load will
-    weights = {}
-    stored: dict[tuple, torch.Tensor] = {}  # a module registered twice shares its weights: store them once
-    for key, value in state["model"].items():
-        alias = (value.data_ptr(), tuple(value.shape), tuple(value.stride()), value.dtype)
-        if alias in stored:
-            weights[key] = stored[alias]
-            continue
-        if half and value.is_floating_point():
-            converted = value.detach().to(torch.float16)
-            if not bool(torch.isfinite(converted).all()):
-                raise ZooError(f"export_to_zoo: weight {key!r} overflows fp16 (|w| max {float(value.abs().max()):.3g}). "
-                               f"Fix: export with half=False (CLI: --full).")
-            weights[key] = converted.cpu()
-        else:
-            weights[key] = value.detach().cpu().clone()
-        stored[alias] = weights[key]
-    payload = {"format": FORMAT, "recipe": recipe.to_dict(), "model": weights, "iteration": int(state["iteration"]),
-               "dtype": "float16" if half else "float32"}
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = target.with_name(f".tmp_{os.getpid()}_{target.name}")
-    torch.save(payload, tmp)
-    os.replace(tmp, target)
-
-    summary_path = source.parent.parent / "summary.json"
-    summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
-    if summary.get("iterations") != state["iteration"]:  # the run went on (or was resumed) past this checkpoint
-        summary = {}
-    n_agents = 1 if recipe.run.learner == "robot" else recipe.env.n_humans
-    card = {
-        "name": name,
-        "recipe": recipe.run.name,
-        "learner": recipe.run.learner,
-        "crowd": recipe.crowd.name,
-        "scenario": recipe.env.scenario,
-        "n_humans": recipe.env.n_humans,
-        "n_codes": recipe.latent.n_codes,
-        "seed": recipe.run.seed,
-        "lagrangian_mode": recipe.lagrangian.mode,
-        "algorithm": recipe.loss.algorithm,
-        "frames": int(state.get("frames", 0)),
-        "agent_transitions": int(state.get("frames", 0)) * n_agents,
-        "iterations": int(state["iteration"]),
-        "wall_clock_s": _json_value("wall_clock_s", float(state.get("wall_time_s", float("nan")))),
-        **_training_window(state),
-        "stopped_because": summary.get("stopped_because"),
-        "source_checkpoint": _display_path(source),
-        "dtype": payload["dtype"],
-        "file_bytes": target.stat().st_size,
-        "exported": time.strftime("%Y-%m-%d %H:%M:%S"),
-        "evaluation": extra,
-    }
-    card_path.write_text(json.dumps(card, indent=2) + "\n")
-    return target
-
-
 def update_card(name: str, evaluation: dict[str, Any], directory: str | os.PathLike | None = None) -> Path:
     """Replace the ``"evaluation"`` figures of a zoo model's card; returns the card's path.
 
@@ -219,15 +108,6 @@ def update_card(name: str, evaluation: dict[str, Any], directory: str | os.PathL
     path = (Path(directory) if directory is not None else zoo_dir()) / f"{name}.json"
     path.write_text(json.dumps(card, indent=2) + "\n")
     return path
-
-
-def _display_path(path: Path) -> str:
-    """``path`` relative to the working directory when inside it (cards stay machine-independent), else absolute."""
-    resolved = path.resolve()
-    try:
-        return resolved.relative_to(Path.cwd().resolve()).as_posix()
-    except ValueError:
-        return str(resolved)
 
 
 def list_zoo(directory: str | os.PathLike | None = None) -> list[str]:
@@ -411,132 +291,10 @@ def write_table(markdown_file: str | os.PathLike, directory: str | os.PathLike |
     path.write_text(f"{head}{_TABLE_START}\n{block}\n{_TABLE_END}{tail}")
 
 
-# ----------------------------------------------------------------------------- evaluation for the card
-def evaluate_for_card(crowd, episodes: int = 500, identifiability_episodes: int = 100, head_on_samples: int = 20,
-                      seed: int = 0, figure: str | os.PathLike | None = None, echo=print,
-                      head_on_conditions: list[dict[str, Any]] | None = None) -> dict[str, Any]:
-    """The measured figures of a model card: success (P4), latent identifiability and head-on diversity.
+def __getattr__(name: str):
+    # imported on first use only, so the registry imports nothing above the crowd layer
+    if name in _MOVED:
+        import importlib
 
-    The head-on crossings run for every crowd kind over its conditions: every code z (proposed),
-    CCP's weight sets, P-RL's speed ratios (:func:`~torchrl_crowd.eval.learned_crowd.default_conditions`),
-    one row for a crowd without condition inputs — per condition the passing sides, clearance and
-    speed / v_pref.
-
-    Args:
-        crowd: a :class:`~torchrl_crowd.crowds.LearnedCrowd`.
-        episodes: episodes of :func:`~torchrl_crowd.eval.crowd_success` on the training scenario.
-        identifiability_episodes: episodes of :func:`~torchrl_crowd.eval.latent_identifiability`
-            (skipped without latent codes).
-        head_on_samples: crossings per condition of :func:`~torchrl_crowd.eval.head_on_diversity`.
-        seed: evaluation seed.
-        figure: PNG path of the head-on trajectories, one panel per condition (``None``: no figure).
-        echo: where progress lines go.
-        head_on_conditions: the head-on conditions (``None``: the crowd's default grid).
-
-    Returns:
-        ``{"success": ..., "identifiability": ... | None, "head_on": ...}`` (JSON data; ``head_on``
-        holds ``per_condition``, and ``per_z`` for codes).
-    """
-    from torchrl_crowd.eval.learned_crowd import crowd_success, head_on_diversity, latent_identifiability
-
-    env = crowd.recipe["env"]
-    out: dict[str, Any] = {}
-    start = time.perf_counter()
-    out["success"] = crowd_success(crowd, env["scenario"], env["n_humans"], episodes=episodes, seed=seed)
-    echo(f"success {out['success']['success']:.3f} over {episodes} episodes ({time.perf_counter() - start:.0f} s)")
-    out["identifiability"] = None
-    if crowd.n_codes >= 2:
-        start = time.perf_counter()
-        out["identifiability"] = latent_identifiability(crowd, env["scenario"], env["n_humans"],
-                                                        episodes=identifiability_episodes, seed=seed + 1)
-        ident = out["identifiability"]
-        echo(f"identifiability: held-out step accuracy {ident['step_accuracy']:.3f}, episode accuracy "
-             f"{ident['episode_accuracy']:.3f}, motion-feature accuracy {ident['motion_accuracy']:.3f} "
-             f"({time.perf_counter() - start:.0f} s)")
-    start = time.perf_counter()
-    head_on = head_on_diversity(crowd, samples=head_on_samples, seed=seed + 2, figure=figure,
-                                conditions=head_on_conditions)
-    out["head_on"] = dict(head_on, figure=str(figure) if figure is not None else None)
-    echo(f"head-on ({head_on['kind']}): " + "; ".join(
-        f"{label}: right {r['right']}, left {r['left']}, clearance {r['min_separation_mean']:.2f} m, "
-        f"speed/v_pref {r['speed_ratio_median']:.2f}" for label, r in head_on["per_condition"].items())
-        + f" ({time.perf_counter() - start:.0f} s)")
-    return _json_value("evaluation", out)
-
-
-# ----------------------------------------------------------------------------- command line
-def _trained_group(checkpoint_or_run_dir) -> str:
-    """``run.learner`` of a checkpoint (``"humans"`` for checkpoints older than the key)."""
-    from torchrl_crowd.hooks.checkpoint import Checkpointer
-
-    state = Checkpointer.load(_source_checkpoint(checkpoint_or_run_dir))
-    return state.get("recipe", {}).get("run", {}).get("learner", "humans")
-
-
-def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="torchrl-crowd zoo",
-                                     description="Export trained crowds (and robots: into the robot zoo) into the "
-                                                 "package zoo; list them.")
-    sub = parser.add_subparsers(dest="command", required=True)
-    export = sub.add_parser("export", help="copy a run's last checkpoint into the zoo with its model card")
-    export.add_argument("run_dir", help="run directory (or checkpoint file)")
-    export.add_argument("name", help="zoo name, e.g. proposed_3c/circle_cross")
-    export.add_argument("--evaluate", action="store_true", help="measure success / identifiability / head-on for the card")
-    export.add_argument("--episodes", type=int, default=500, help="evaluation episodes of the success rate (500)")
-    export.add_argument("--identifiability-episodes", type=int, default=100, help="episodes of the z-identifiability test")
-    export.add_argument("--head-on-samples", type=int, default=20, help="head-on crossings per condition")
-    export.add_argument("--seed", type=int, default=0, help="evaluation seed")
-    export.add_argument("--figure", help="PNG of the head-on trajectories per condition "
-                        "(default docs/assets/zoo/NAME_head_on.png, '/' written as '__')")
-    export.add_argument("--full", action="store_true", help="keep fp32 weights (default: fp16)")
-    export.add_argument("--overwrite", action="store_true", help="replace an existing model of that name")
-    export.add_argument("--zoo", help="zoo directory (default: the package's torchrl_crowd/zoo)")
-    export.add_argument("--threads", type=int, default=1, help="torch intra-op threads (1)")
-    listing = sub.add_parser("list", help="list the zoo's models")
-    listing.add_argument("--zoo", help="zoo directory")
-    table = sub.add_parser("table", help="print the model-card table (or fill it into a Markdown file)")
-    table.add_argument("--write", help="Markdown file whose zoo-cards block is replaced")
-    table.add_argument("--zoo", help="zoo directory")
-    return parser
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``torchrl-crowd zoo``; returns the exit status (2 on a bad argument)."""
-    args = _parser().parse_args(sys.argv[1:] if argv is None else argv)
-    try:
-        if args.command == "list":
-            for name in list_zoo(args.zoo):
-                print(name)
-            return 0
-        if args.command == "table":
-            if args.write:
-                write_table(args.write, args.zoo)
-            else:
-                print(cards_table(args.zoo) + "\n\n" + head_on_table(args.zoo))
-            return 0
-        torch.set_num_threads(args.threads)
-        if _trained_group(args.run_dir) == "robot":  # robots go to the robot zoo, with their own card
-            from torchrl_crowd.robots.zoo import export_robot_to_zoo
-
-            path = export_robot_to_zoo(args.run_dir, args.name, evaluate=args.evaluate, episodes=args.episodes,
-                                       seed=args.seed, overwrite=args.overwrite, directory=args.zoo)
-            print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB) and {path.with_suffix('.json')}")
-            return 0
-        path = export_to_zoo(args.run_dir, args.name, half=not args.full, directory=args.zoo, overwrite=args.overwrite)
-        if args.evaluate:  # the shipped (fp16) weights are what the card describes
-            from torchrl_crowd.crowds.learned import LearnedCrowd
-
-            crowd = LearnedCrowd.load(path, seed=args.seed)
-            figure = Path(args.figure or f"docs/assets/zoo/{args.name.replace('/', '__')}_head_on.png")
-            extra = evaluate_for_card(crowd, episodes=args.episodes, identifiability_episodes=args.identifiability_episodes,
-                                      head_on_samples=args.head_on_samples, seed=args.seed, figure=figure)
-            update_card(args.name, extra, directory=args.zoo)
-        print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB) and {path.with_suffix('.json')}")
-        return 0
-    except (ZooError, FileNotFoundError, ValueError) as err:
-        print(f"torchrl_crowd.crowds.zoo: {err}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+        return getattr(importlib.import_module(_MOVED[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

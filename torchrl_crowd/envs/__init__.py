@@ -8,6 +8,16 @@ _ADAPTERS = {"CrowdParallelEnv": ".pettingzoo_env", "CircleCrossVmas": ".vmas_sc
 __all__ += list(_ADAPTERS)
 
 
+try:  # the gymnasium id torchrl_crowd/RobotNav-v0: gymnasium costs ~0.07 s once torch is loaded
+    import gymnasium  # noqa: F401
+except ImportError:
+    pass
+else:
+    from torchrl_crowd import _register_gymnasium
+
+    _register_gymnasium()
+
+
 def __getattr__(name):
     if name in _ADAPTERS:
         import importlib

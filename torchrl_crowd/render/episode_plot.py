@@ -12,7 +12,7 @@ from matplotlib.patches import Circle, Patch, Polygon
 from .episode_data import EpisodeData, episode_data, scan_rays
 from .style import COLLISION_COLOR, ROBOT_COLOR, SCAN_COLOR, WALL_COLOR, agent_color, new_figure, scene_limits, style_axes
 
-__all__ = ["plot_episode"]
+__all__ = ["plot_episode", "render_frame"]
 
 #: at most this many scan rays are drawn as lines (all of them as hit points): 720 lines are a
 #: grey smear at talk resolution
@@ -189,3 +189,20 @@ def plot_episode(
         path.parent.mkdir(parents=True, exist_ok=True)
         figure.savefig(path, dpi=dpi)
     return figure
+
+
+def render_frame(rollout, env_index: int = 0, *, title: str | None = None, dpi: int = 80) -> np.ndarray:
+    """The picture of :func:`plot_episode` as pixels: an ``[H, W, 3]`` uint8 RGB array.
+
+    For ``render()`` APIs (``CrowdEnv.render(mode="rgb_array")``, PettingZoo, gymnasium video
+    recorders). A one-pose rollout ``[1]`` draws the scene at that instant.
+
+    Args:
+        rollout: as for :func:`plot_episode` (``[B, T]`` or ``[T]`` with the ``("world", …)`` keys).
+        env_index: which env of a ``[B, T]`` rollout.
+        title: axes title (default: that of :func:`plot_episode`).
+        dpi: pixels per inch of the figure (its size in inches follows the scene's aspect ratio).
+    """
+    figure = plot_episode(rollout, env_index=env_index, title=title, dpi=dpi)
+    figure.canvas.draw()
+    return np.asarray(figure.canvas.buffer_rgba())[..., :3].copy()

@@ -39,10 +39,11 @@ def export_robot_to_zoo(run_dir: str | os.PathLike, name: str, *, evaluate: bool
         directory: zoo root (default :data:`~torchrl_crowd.robots.ROBOT_ZOO`).
 
     Raises:
-        torchrl_crowd.crowds.zoo.ZooError: as :func:`~torchrl_crowd.crowds.zoo.export_to_zoo`.
+        torchrl_crowd.crowds.zoo.ZooError: as :func:`~torchrl_crowd.zoo_export.export_to_zoo`.
         ValueError: the checkpoint trained the crowd, not a robot.
     """
-    from torchrl_crowd.crowds.zoo import export_to_zoo, update_card
+    from torchrl_crowd.crowds.zoo import update_card
+    from torchrl_crowd.zoo_export import export_to_zoo
     from torchrl_crowd.robots.policy import ROBOT_ZOO, RobotPolicy
 
     root = Path(directory) if directory is not None else ROBOT_ZOO
