@@ -6,6 +6,10 @@
 data:
   root: ../shared/data/eth_ucy        # the ETH/UCY folder (see its README for format and attribution)
   format: sgan                        # frame ped x y; biwi_eth* rows are 0.667 s apart (fixed in the loader)
+  frame_rate: null                    # frame ids per second; null: the format's default
+  columns: null                       # csv only: {id: ped, time: t, x: px, y: py} (header names or 0-based indices)
+  delimiter: null                     # csv only: one character; null: detected
+  length_unit: 1.0                    # metres per file unit (0.01 for centimetres)
   scenes:                             # the five leave-one-out test scenes
     eth: [raw/all_data/biwi_eth.txt]
     hotel: [raw/all_data/biwi_hotel.txt]
@@ -13,7 +17,8 @@ data:
     zara1: [raw/all_data/crowds_zara01.txt]
     zara2: [raw/all_data/crowds_zara02.txt]
 
-interactions:                         # torchrl_crowd.data.extract_interactions (docs/data.md)
+interactions:                         # torchrl_crowd.data.extract_interactions (docs/data.md); 0 or null: a rule off
+  verbose: false                      # true: print what each rule rejected, per recording
   window_size: 3.5                    # m, the paper's workspace
   dt: 0.4                             # s, every recording is resampled to it
   min_agents: 2

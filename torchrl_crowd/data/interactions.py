@@ -23,9 +23,16 @@ How one episode is found (every threshold is a parameter of :func:`extract_inter
 5. Rejected as well: a participant who is static (mean speed below ``static_speed``), who is
    inside for less than ``min_duration`` or travels less than ``min_travel`` from start to goal,
    and any pair walking together (mean distance below ``group_distance`` *and* mean velocity
-   difference below ``group_velocity_difference`` while both are inside).
+   difference below ``group_velocity_difference`` while both are inside). ``0`` or ``None``
+   switches each of these rules off; ``ignore_distance=0`` (or ``None``) makes the seed pair the
+   only participants, ``interaction_distance=None`` makes every pair seen together a seed.
 6. Episodes with the same participants are kept once (the one found first, i.e. from the pair
    with the closest approach).
+
+Every seed counts once in an :class:`ExtractionReport`, under the first rule of
+:data:`REJECTION_RULES` that rejects it (``verbose=True`` prints it per recording;
+``return_report=True`` returns it); :meth:`ExtractionReport.explain` says which rule rejected most
+and how to relax it.
 
 ``v_pref`` is the ``v_pref_quantile`` quantile of the person's step speeds inside the episode:
 crowd models treat ``v_pref`` as the speed they walk at when unobstructed, which is above a
@@ -35,14 +42,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields
-from typing import Sequence
+from pathlib import Path
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 import torch
 
 from torchrl_crowd.data.trajectories import Trajectories
 
-__all__ = ["InteractionEpisodes", "extract_interactions"]
+__all__ = ["InteractionEpisodes", "ExtractionReport", "extract_interactions", "validate_interaction_options",
+           "REJECTION_RULES"]
 
 
 @dataclass
@@ -103,6 +112,17 @@ class InteractionEpisodes:
     def num_steps(self) -> int:
         """Real time steps ``T`` (including the start)."""
         return int(self.positions.shape[1])
+
+    def summary(self) -> str:
+        """One line counting the episodes by their number of people, e.g. ``"35 episodes (30 with 2
+        people, 5 with 3)"``."""
+        sizes = self.active.sum(-1).cpu()
+        counts = torch.bincount(sizes, minlength=1) if len(self) else torch.zeros(1, dtype=torch.long)
+        parts = [f"{int(count)} with {size}" for size, count in enumerate(counts.tolist()) if count]
+        if not parts:
+            return "0 episodes"
+        parts[0] += " people"
+        return f"{len(self)} episode{'' if len(self) == 1 else 's'} ({', '.join(parts)})"
 
     @property
     def episode_steps(self) -> torch.Tensor:
@@ -176,6 +196,192 @@ def _pad(episodes: InteractionEpisodes, n_agents: int, n_steps: int) -> Interact
     )
 
 
+#: Why a seed pair yields no episode, in the order the rules are checked: rule -> (what it says,
+#: the options that set it). Every seed counts once, under the first rule that rejects it.
+REJECTION_RULES: dict[str, tuple[str, tuple[str, ...]]] = {
+    "interaction_distance": ("the pair never comes closer than interaction_distance", ("interaction_distance",)),
+    "crowded": ("more than max_agents people come closer than ignore_distance", ("max_agents", "ignore_distance")),
+    "outside_window": ("the pair is not inside the window at its closest approach", ("window_size",)),
+    "late_entry": ("someone comes closer than ignore_distance to a participant but was not inside from the start",
+                   ("ignore_distance",)),
+    "too_few": ("fewer than min_agents participants", ("min_agents",)),
+    "outlasts_span": ("a participant stays inside more than 30 s after the pair's tracks end", ()),
+    "reentry": ("a participant leaves the window and comes back before the episode ends", ()),
+    "duplicate": ("the same participants as an episode kept before", ()),
+    "min_duration": ("a participant is inside for less than min_duration (or a single frame)", ("min_duration",)),
+    "min_travel": ("a participant travels less than min_travel from start to goal", ("min_travel",)),
+    "static": ("a participant's mean speed is below static_speed", ("static_speed",)),
+    "walking_together": ("a pair walks together (closer than group_distance and more alike in velocity than "
+                         "group_velocity_difference)", ("group_distance", "group_velocity_difference")),
+    "max_episodes": ("beyond max_episodes", ("max_episodes",)),
+}
+
+#: The options of :func:`extract_interactions` that :func:`validate_interaction_options` checks, with defaults.
+_DEFAULTS: dict[str, Any] = dict(
+    window_size=3.5, dt=0.4, min_agents=2, max_agents=3, interaction_distance=2.0, ignore_distance=2.0,
+    static_speed=0.3, group_distance=1.5, group_velocity_difference=0.4, min_duration=2.0, min_travel=1.5,
+    v_pref_quantile=0.9, radius=0.3, max_episodes=None, verbose=False,
+)
+_POSITIVE = ("window_size", "dt", "radius")
+_OFF_WHEN_ZERO = ("ignore_distance", "static_speed", "group_distance", "group_velocity_difference", "min_duration",
+                  "min_travel")
+_UNITS = dict(window_size="m", dt="s", interaction_distance="m", ignore_distance="m", static_speed="m/s",
+              group_distance="m", group_velocity_difference="m/s", min_duration="s", min_travel="m", radius="m")
+
+
+def validate_interaction_options(options: Mapping[str, Any], *, key_prefix: str = "",
+                                 error: type[Exception] = ValueError) -> dict[str, Any]:
+    """Check options of :func:`extract_interactions` and fill in the defaults of the others.
+
+    Args:
+        options: any of the keywords of :func:`extract_interactions` but ``recordings``,
+            ``scene_names``, ``dtype`` and ``return_report``.
+        key_prefix: put before each option's name in the messages (an eval recipe passes
+            ``"interactions."``, so that the message names the recipe key to set).
+        error: the exception type to raise (an eval recipe passes its ``RecipeError``).
+
+    Returns:
+        Every option, ``None`` kept where it means *off* (or *no limit*).
+
+    Raises:
+        ``error`` naming the option and the fix: an unknown option, a wrong type (a bool where a
+        number belongs, a float where an int belongs), a value out of range.
+    """
+    def name(option: str) -> str:
+        return f"{key_prefix}{option}" if key_prefix else f"extract_interactions: {option}"
+
+    unknown = sorted(set(options) - set(_DEFAULTS))
+    if unknown:
+        raise error(f"{name(unknown[0])}: unknown option; the options are {sorted(_DEFAULTS)}")
+    values = {**_DEFAULTS, **options}
+    for option in ("min_agents", "max_agents", "max_episodes"):
+        value = values[option]
+        if option == "max_episodes" and value is None:
+            continue
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+            raise error(f"{name(option)} must be an int, got {value!r}")
+    for option in (*_POSITIVE, *_OFF_WHEN_ZERO, "interaction_distance", "v_pref_quantile"):
+        value = values[option]
+        if value is None and option in (*_OFF_WHEN_ZERO, "interaction_distance"):
+            continue
+        numeric = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+        if not (numeric and math.isfinite(value)):
+            raise error(f"{name(option)} must be a finite number, got {value!r}")
+    for option in _POSITIVE:
+        if not values[option] > 0:
+            raise error(f"{name(option)} must be > 0 {_UNITS[option]}, got {values[option]!r}")
+    for option in _OFF_WHEN_ZERO:
+        if values[option] is not None and values[option] < 0:
+            raise error(f"{name(option)} must be >= 0 {_UNITS[option]} (0 or null: the rule is off), "
+                        f"got {values[option]!r}")
+    if values["interaction_distance"] is not None and not values["interaction_distance"] > 0:
+        raise error(f"{name('interaction_distance')} must be > 0 m (null: every pair seen together is a seed), "
+                    f"got {values['interaction_distance']!r}")
+    if not 2 <= values["min_agents"] <= values["max_agents"]:
+        raise error(f"{name('min_agents')} and {key_prefix}max_agents: need 2 <= min_agents <= max_agents, got "
+                    f"{values['min_agents']} and {values['max_agents']}")
+    if not 0.0 < values["v_pref_quantile"] <= 1.0:
+        raise error(f"{name('v_pref_quantile')} must be in (0, 1], got {values['v_pref_quantile']!r}")
+    if values["max_episodes"] is not None and values["max_episodes"] < 0:
+        raise error(f"{name('max_episodes')} must be >= 0 or null (all), got {values['max_episodes']!r}")
+    if not isinstance(values["verbose"], (bool, np.bool_)):
+        raise error(f"{name('verbose')} must be true or false, got {values['verbose']!r}")
+    return values
+
+
+@dataclass
+class ExtractionReport:
+    """How the rules of :func:`extract_interactions` fared, one entry per recording searched.
+
+    Attributes:
+        scenes: the scene name of each recording.
+        sources: the file of each recording.
+        pairs: pairs of people seen at the same time (each a potential seed).
+        seeds: pairs closer than ``interaction_distance`` at some time: the candidates.
+        rejected: per recording, rule of :data:`REJECTION_RULES` -> how many pairs it rejected
+            (``"interaction_distance"``: pairs seen together that are no seed).
+        episodes: episodes kept per recording.
+        options: the options of the extraction (``None``: that rule is off).
+    """
+
+    scenes: list[str]
+    sources: list[str]
+    pairs: list[int]
+    seeds: list[int]
+    rejected: list[dict[str, int]]
+    episodes: list[int]
+    options: dict[str, Any]
+
+    def totals(self) -> dict[str, int]:
+        """Rule -> pairs it rejected over all recordings, in :data:`REJECTION_RULES` order (zeros left out)."""
+        totals = {rule: sum(counts.get(rule, 0) for counts in self.rejected) for rule in REJECTION_RULES}
+        return {rule: count for rule, count in totals.items() if count}
+
+    def line(self, index: int) -> str:
+        """One recording's counts, e.g. ``zara1 (crowds_zara01.txt): 5 episodes from 250 seeds ...``."""
+        counts = {rule: n for rule, n in self.rejected[index].items() if n and rule != "interaction_distance"}
+        rejected = ", ".join(f"{rule} {n}" for rule, n in sorted(counts.items(), key=lambda item: -item[1]))
+        n_episodes = self.episodes[index]
+        return (f"{self.scenes[index]} ({Path(self.sources[index]).name}): {n_episodes} "
+                f"episode{'' if n_episodes == 1 else 's'} from "
+                f"{self.seeds[index]} seed pairs (of {self.pairs[index]} pairs seen together); rejected: "
+                f"{rejected or 'none'}")
+
+    def explain(self, key_prefix: str = "") -> str:
+        """Which rule rejected most and how to relax it (the message of an extraction that found nothing).
+
+        Args:
+            key_prefix: put before the options' names (``"interactions."`` in an eval recipe).
+        """
+        totals = self.totals()
+        n_pairs, n_seeds = sum(self.pairs), sum(self.seeds)
+        if n_seeds == 0:
+            return (f"no pair of the {n_pairs} seen together comes closer than {key_prefix}interaction_distance="
+                    f"{self.options['interaction_distance']} m; {self._relax('interaction_distance', key_prefix)}")
+        seed_rules = {rule: count for rule, count in totals.items() if rule != "interaction_distance"}
+        ranked = sorted(seed_rules.items(), key=lambda item: -item[1])
+        rule, count = ranked[0]
+        text = (f"of {n_seeds} seed pairs (closer than {self.options['interaction_distance']} m), {count} "
+                f"{'was' if count == 1 else 'were'} rejected "
+                f"by '{rule}' ({REJECTION_RULES[rule][0]}): {self._relax(rule, key_prefix)}")
+        if not REJECTION_RULES[rule][1]:
+            relaxable = [(other, n) for other, n in ranked if REJECTION_RULES[other][1]]
+            if relaxable:
+                other, n = relaxable[0]
+                text += f"; next, {n} by '{other}' ({REJECTION_RULES[other][0]}): {self._relax(other, key_prefix)}"
+        # the candidates that got furthest were stopped by the last rule checked that rejected any
+        last = [other for other in REJECTION_RULES
+                if seed_rules.get(other) and other not in ("duplicate", "max_episodes")]
+        if last and last[-1] != rule:
+            other = last[-1]
+            text += (f"; the last rule to reject any, after they passed the others, is '{other}' "
+                     f"({seed_rules[other]}, {REJECTION_RULES[other][0]}): {self._relax(other, key_prefix)}")
+        counts = ", ".join(f"{rule} {count}" for rule, count in ranked)
+        return f"{text}. All rejections: {counts}. Set {key_prefix}verbose=true for the counts of each recording."
+
+    def _relax(self, rule: str, key_prefix: str) -> str:
+        def now(option: str) -> str:
+            value = self.options[option]
+            unit = _UNITS.get(option, "")
+            return f"{key_prefix}{option} (now {value}{' ' + unit if unit and value is not None else ''})"
+
+        hints = {
+            "interaction_distance": f"raise {now('interaction_distance')}; null makes every pair seen together a seed",
+            "crowded": f"raise {now('max_agents')} or lower {now('ignore_distance')}; ignore_distance 0 or null "
+                       "leaves only the seed pair",
+            "outside_window": f"raise {now('window_size')} to at least interaction_distance",
+            "late_entry": f"lower {now('ignore_distance')}; 0 or null leaves only the seed pair",
+            "too_few": f"lower {now('min_agents')}; 2 is the least",
+            "min_duration": f"lower {now('min_duration')}; 0 or null switches the rule off",
+            "min_travel": f"lower {now('min_travel')}; 0 or null switches the rule off",
+            "static": f"lower {now('static_speed')}; 0 or null switches the rule off",
+            "walking_together": f"lower {now('group_distance')} or {now('group_velocity_difference')}; 0 or null "
+                                "switches the rule off",
+            "max_episodes": f"raise {now('max_episodes')}; null keeps all",
+        }
+        return hints.get(rule, "a replay needs this condition, no option relaxes it")
+
+
 def extract_interactions(
     recordings: Trajectories | Sequence[Trajectories],
     *,
@@ -183,21 +389,24 @@ def extract_interactions(
     dt: float = 0.4,
     min_agents: int = 2,
     max_agents: int = 3,
-    interaction_distance: float = 2.0,
-    ignore_distance: float = 2.0,
-    static_speed: float = 0.3,
-    group_distance: float = 1.5,
-    group_velocity_difference: float = 0.4,
-    min_duration: float = 2.0,
-    min_travel: float = 1.5,
+    interaction_distance: float | None = 2.0,
+    ignore_distance: float | None = 2.0,
+    static_speed: float | None = 0.3,
+    group_distance: float | None = 1.5,
+    group_velocity_difference: float | None = 0.4,
+    min_duration: float | None = 2.0,
+    min_travel: float | None = 1.5,
     v_pref_quantile: float = 0.9,
     radius: float = 0.3,
     max_episodes: int | None = None,
     scene_names: Sequence[str] | None = None,
     dtype: torch.dtype = torch.float32,
     verbose: bool = False,
-) -> InteractionEpisodes:
+    return_report: bool = False,
+) -> InteractionEpisodes | tuple[InteractionEpisodes, ExtractionReport]:
     """Find 2–3-person interaction episodes inside a square window (see the module docstring).
+
+    ``0`` or ``None`` switches a rule off where the argument says so.
 
     Args:
         recordings: one or more recordings from :func:`~torchrl_crowd.data.load_trajectories`.
@@ -205,79 +414,87 @@ def extract_interactions(
         dt: step of the output (s); every recording is linearly resampled to it.
         min_agents: fewest participants of an episode (>= 2).
         max_agents: most participants of an episode (also the number of agent slots ``A``).
-        interaction_distance: a seed pair's closest centre-to-centre approach must be below (m).
+        interaction_distance: a seed pair's closest centre-to-centre approach must be below (m);
+            ``None``: every pair seen at the same time is a seed.
         ignore_distance: people inside the window who come closer than this (m) to a participant
             become participants (and must be inside from the start); people who stay farther
-            are left out of the episode.
-        static_speed: participants whose mean speed in the episode is below are static (m/s).
+            are left out of the episode. ``0`` / ``None``: the seed pair are the only participants.
+        static_speed: participants whose mean speed in the episode is below are static (m/s);
+            ``0`` / ``None``: off.
         group_distance: a pair whose mean distance is below this (m) and whose mean velocity
             difference is below ``group_velocity_difference`` walks together; such episodes are
-            excluded.
+            excluded. ``0`` / ``None`` (here or in ``group_velocity_difference``): off.
         group_velocity_difference: see ``group_distance`` (m/s).
-        min_duration: each participant must be inside the window at least this long (s).
-        min_travel: each participant's start-to-goal distance must be at least this (m).
+        min_duration: each participant must be inside the window at least this long (s), and at
+            least one step; ``0`` / ``None``: one step suffices.
+        min_travel: each participant's start-to-goal distance must be at least this (m); ``0`` /
+            ``None``: off.
         v_pref_quantile: quantile of a person's step speeds used as its ``v_pref`` (in ``(0, 1]``).
         radius: disc radius given to every person (m).
         max_episodes: keep at most this many episodes (in the order found), ``None`` for all.
         scene_names: a name per recording (default: the file stem of ``Trajectories.source``).
         dtype: float dtype of the outputs.
-        verbose: print, per recording, how many candidates each rule rejected.
+        verbose: print, per recording, how many seed pairs each rule rejected.
+        return_report: also return the :class:`ExtractionReport`.
 
     Returns:
-        :class:`InteractionEpisodes` with ``E >= 0`` episodes, ``A = max_agents`` slots.
+        :class:`InteractionEpisodes` with ``E >= 0`` episodes, ``A = max_agents`` slots; with
+        ``return_report``, ``(episodes, report)``.
 
     Raises:
-        ValueError: a parameter out of range, or ``scene_names`` of the wrong length.
+        ValueError: an option of the wrong type or out of range (see
+            :func:`validate_interaction_options`), or ``scene_names`` of the wrong length.
     """
     if isinstance(recordings, Trajectories):
         recordings = [recordings]
     recordings = list(recordings)
     if not recordings:
         raise ValueError("extract_interactions: no recordings given")
-    _check_positive(window_size=window_size, dt=dt, interaction_distance=interaction_distance,
-                    ignore_distance=ignore_distance,
-                    group_distance=group_distance, group_velocity_difference=group_velocity_difference,
-                    radius=radius)
-    _check_non_negative(static_speed=static_speed, min_duration=min_duration, min_travel=min_travel)
-    if not (2 <= min_agents <= max_agents):
-        raise ValueError(f"extract_interactions: need 2 <= min_agents <= max_agents, got {min_agents}, {max_agents}")
-    if not (0.0 < v_pref_quantile <= 1.0):
-        raise ValueError(f"extract_interactions: v_pref_quantile must be in (0, 1], got {v_pref_quantile}")
-    if max_episodes is not None and max_episodes < 0:
-        raise ValueError(f"extract_interactions: max_episodes must be >= 0 or None, got {max_episodes}")
+    options = validate_interaction_options(dict(
+        window_size=window_size, dt=dt, min_agents=min_agents, max_agents=max_agents,
+        interaction_distance=interaction_distance, ignore_distance=ignore_distance, static_speed=static_speed,
+        group_distance=group_distance, group_velocity_difference=group_velocity_difference,
+        min_duration=min_duration, min_travel=min_travel, v_pref_quantile=v_pref_quantile, radius=radius,
+        max_episodes=max_episodes, verbose=verbose))
     if scene_names is None:
         scene_names = [_stem(recording.source) for recording in recordings]
     if len(scene_names) != len(recordings):
         raise ValueError(f"extract_interactions: {len(scene_names)} scene_names for {len(recordings)} recordings")
 
-    params = dict(window_size=window_size, min_agents=min_agents, max_agents=max_agents,
-                  interaction_distance=interaction_distance, ignore_distance=ignore_distance, static_speed=static_speed,
-                  group_distance=group_distance, group_velocity_difference=group_velocity_difference,
-                  min_steps=int(math.ceil(min_duration / dt - 1e-9)), min_travel=min_travel,
-                  v_pref_quantile=v_pref_quantile, span_margin=int(math.ceil(30.0 / dt)), verbose=verbose)
+    def off_as_zero(option: str) -> float:
+        return float(options[option] or 0.0)
+
+    together = off_as_zero("group_distance") > 0 and off_as_zero("group_velocity_difference") > 0
+    params = dict(window_size=float(window_size), min_agents=int(min_agents), max_agents=int(max_agents),
+                  interaction_distance=math.inf if interaction_distance is None else float(interaction_distance),
+                  ignore_distance=off_as_zero("ignore_distance"), static_speed=off_as_zero("static_speed"),
+                  group_distance=off_as_zero("group_distance") if together else 0.0,
+                  group_velocity_difference=off_as_zero("group_velocity_difference") if together else 0.0,
+                  min_steps=int(math.ceil(off_as_zero("min_duration") / dt - 1e-9)),
+                  min_travel=off_as_zero("min_travel"),
+                  v_pref_quantile=float(v_pref_quantile), span_margin=int(math.ceil(30.0 / dt)))
     found: list[dict] = []
+    report = ExtractionReport([], [], [], [], [], [], {key: options[key] for key in _DEFAULTS if key != "verbose"})
     for recording, scene in zip(recordings, scene_names):
         if max_episodes is not None and len(found) >= max_episodes:
             break
-        found.extend(_episodes_of_recording(recording.resample(dt), scene, params))
-    if max_episodes is not None:
-        found = found[:max_episodes]
-    return _assemble(found, max_agents, dt, window_size, radius, dtype)
+        episodes, rejected, n_pairs, n_seeds = _episodes_of_recording(recording.resample(dt), scene, params)
+        if max_episodes is not None and len(found) + len(episodes) > max_episodes:
+            rejected["max_episodes"] = len(found) + len(episodes) - max_episodes
+            episodes = episodes[:max_episodes - len(found)]
+        found.extend(episodes)
+        for field_name, value in (("scenes", scene), ("sources", recording.source), ("pairs", n_pairs),
+                                  ("seeds", n_seeds), ("rejected", rejected), ("episodes", len(episodes))):
+            getattr(report, field_name).append(value)
+        if verbose:
+            print(f"extract_interactions: {report.line(len(report.scenes) - 1)}", flush=True)
+    result = _assemble(found, max_agents, dt, window_size, radius, dtype)
+    if verbose:
+        print(f"extract_interactions: {result.summary()}", flush=True)
+    return (result, report) if return_report else result
 
 
 # ---------------------------------------------------------------------------------------------
-
-def _check_positive(**values: float) -> None:
-    for name, value in values.items():
-        if not (value > 0 and math.isfinite(value)):
-            raise ValueError(f"extract_interactions: {name} must be a positive finite number, got {value}")
-
-
-def _check_non_negative(**values: float) -> None:
-    for name, value in values.items():
-        if not (value >= 0 and math.isfinite(value)):
-            raise ValueError(f"extract_interactions: {name} must be >= 0 and finite, got {value}")
-
 
 def _stem(source: str) -> str:
     name = source.replace("\\", "/").rsplit("/", 1)[-1]
@@ -287,12 +504,12 @@ def _stem(source: str) -> str:
 def _closest_pairs(positions: np.ndarray, present: np.ndarray, max_distance: float):
     """Pairs (i < j) whose centres come closer than ``max_distance``, sorted by that distance.
 
-    Returns ``(i, j, frame_of_closest_approach, distance)`` arrays.
+    Returns ``(i, j, frame_of_closest_approach, distance, pairs seen together)``.
     """
     co_present = present.T.astype(np.float32) @ present.astype(np.float32)
     i_index, j_index = np.nonzero(np.triu(co_present > 0, k=1))
     if i_index.size == 0:
-        return (np.zeros(0, np.int64),) * 3 + (np.zeros(0),)
+        return (np.zeros(0, np.int64),) * 3 + (np.zeros(0), 0)
     best_distance = np.full(i_index.size, np.inf)
     best_frame = np.zeros(i_index.size, dtype=np.int64)
     chunk = max(1, 4_000_000 // max(1, positions.shape[0]))
@@ -304,7 +521,8 @@ def _closest_pairs(positions: np.ndarray, present: np.ndarray, max_distance: flo
         best_distance[start:start + chunk] = distance.min(0)
     keep = best_distance < max_distance
     order = np.argsort(best_distance[keep], kind="stable")
-    return i_index[keep][order], j_index[keep][order], best_frame[keep][order], best_distance[keep][order]
+    return (i_index[keep][order], j_index[keep][order], best_frame[keep][order], best_distance[keep][order],
+            int(i_index.size))
 
 
 def _run_around(inside: np.ndarray, frame: int) -> tuple[int, int]:
@@ -316,14 +534,17 @@ def _run_around(inside: np.ndarray, frame: int) -> tuple[int, int]:
     return first, last
 
 
-def _episodes_of_recording(recording: Trajectories, scene: str, params: dict) -> list[dict]:
+def _episodes_of_recording(recording: Trajectories, scene: str,
+                           params: dict) -> tuple[list[dict], dict[str, int], int, int]:
+    """``(episodes, rule -> rejected seeds, pairs seen together, seeds)`` of one recording."""
     positions = recording.positions.double().numpy()
     present = recording.present.numpy()
     half = params["window_size"] / 2
-    seeds_i, seeds_j, seed_frames, _ = _closest_pairs(positions, present, params["interaction_distance"])
+    seeds_i, seeds_j, seed_frames, _, n_pairs = _closest_pairs(positions, present, params["interaction_distance"])
     seen_participants: set[frozenset] = set()
     episodes = []
-    rejected: dict[str, int] = {}
+    rejected = {rule: 0 for rule in REJECTION_RULES}
+    rejected["interaction_distance"] = n_pairs - len(seeds_i)
     for i, j, frame in zip(seeds_i.tolist(), seeds_j.tolist(), seed_frames.tolist()):
         # Cheap necessary test first (dense scenes reject most seeds here): people inside the
         # window and close to a seed at the closest approach would all have to be participants.
@@ -332,8 +553,9 @@ def _episodes_of_recording(recording: Trajectories, scene: str, params: dict) ->
         close_now = present[frame] & (np.abs(now - center).max(-1) <= half) & (
             np.minimum(np.linalg.norm(now - positions[frame, i], axis=-1),
                        np.linalg.norm(now - positions[frame, j], axis=-1)) < params["ignore_distance"])
+        close_now[[i, j]] = True
         if close_now.sum() > params["max_agents"]:
-            rejected["too many people close by"] = rejected.get("too many people close by", 0) + 1
+            rejected["crowded"] += 1
             continue
         # Work on a span of frames around the seeds only: no episode outlasts the seeds' tracks
         # by more than ``span_margin`` steps (30 s), and this keeps the search linear in the recording.
@@ -347,7 +569,7 @@ def _episodes_of_recording(recording: Trajectories, scene: str, params: dict) ->
         local_frame = frame - span_first
         local_i, local_j = np.searchsorted(people, i), np.searchsorted(people, j)
         if not (inside[local_frame, local_i] and inside[local_frame, local_j]):
-            rejected["seeds not both inside"] = rejected.get("seeds not both inside", 0) + 1
+            rejected["outside_window"] += 1
             continue
         first_i, _ = _run_around(inside[:, local_i], local_frame)
         first_j, _ = _run_around(inside[:, local_j], local_frame)
@@ -370,22 +592,22 @@ def _episodes_of_recording(recording: Trajectories, scene: str, params: dict) ->
                 break
             local_participants = np.concatenate([local_participants, newcomers])
             if local_participants.size > params["max_agents"]:
-                verdict = "too many people close by"
+                verdict = "crowded"
                 break
             if not inside[start, newcomers].all():
-                verdict = "someone else enters"
+                verdict = "late_entry"
                 break
         else:
-            verdict = "too many people close by"
+            verdict = "crowded"
         if verdict is None and local_participants.size < params["min_agents"]:
-            verdict = "too few participants"
+            verdict = "too_few"
         if verdict is None and end == inside.shape[0] - 1 and span_last < present.shape[0] - 1:
-            verdict = "episode longer than the search span"
+            verdict = "outlasts_span"
         # a participant who leaves and comes back would be missing from the replay meanwhile
         if verdict is None and any(inside[last + 1:end + 1, p].any() for p, last in zip(local_participants, lasts)):
-            verdict = "participant re-enters"
+            verdict = "reentry"
         if verdict is not None:
-            rejected[verdict] = rejected.get(verdict, 0) + 1
+            rejected[verdict] += 1
             continue
         order = np.argsort(local_participants)
         local_participants, lasts = local_participants[order], lasts[order]
@@ -393,32 +615,31 @@ def _episodes_of_recording(recording: Trajectories, scene: str, params: dict) ->
         start, lasts = start + span_first, lasts + span_first
         key = frozenset(participants.tolist())
         if key in seen_participants:
+            rejected["duplicate"] += 1
             continue
         episode = _describe(positions, participants, start, lasts, center, recording, scene, params)
         if isinstance(episode, str):
-            rejected[episode] = rejected.get(episode, 0) + 1
+            rejected[episode] += 1
         else:
             seen_participants.add(key)
             episodes.append(episode)
-    if params.get("verbose"):
-        print(f"extract_interactions[{scene}]: {len(episodes)} episodes from {len(seeds_i)} close pairs; rejected: {rejected}")
-    return episodes
+    return episodes, rejected, n_pairs, len(seeds_i)
 
 
 def _describe(positions, participants, start, lasts, center, recording, scene, params) -> dict | str:
-    """Per-participant quantities of one candidate, or the reason a filter rejects it."""
+    """Per-participant quantities of one candidate, or the rule (a key of REJECTION_RULES) that rejects it."""
     dt = recording.dt
     tracks, speeds, velocities = [], [], []
     for person, last in zip(participants, lasts):
         track = positions[start:last + 1, person] - center
         if track.shape[0] - 1 < max(1, params["min_steps"]):
-            return "inside for less than min_duration"
+            return "min_duration"
         if np.linalg.norm(track[-1] - track[0]) < params["min_travel"]:
-            return "travels less than min_travel"
+            return "min_travel"
         step_velocity = np.diff(track, axis=0) / dt
         step_speed = np.linalg.norm(step_velocity, axis=-1)
         if step_speed.mean() < params["static_speed"]:
-            return "static participant"
+            return "static"
         tracks.append(track)
         speeds.append(step_speed)
         velocities.append(step_velocity)
@@ -429,7 +650,7 @@ def _describe(positions, participants, start, lasts, center, recording, scene, p
             distance = np.linalg.norm(tracks[a][:overlap] - tracks[b][:overlap], axis=-1).mean()
             velocity_gap = np.linalg.norm(velocities[a][:overlap] - velocities[b][:overlap], axis=-1).mean()
             if distance < params["group_distance"] and velocity_gap < params["group_velocity_difference"]:
-                return "walking together"
+                return "walking_together"
     headings = []
     for track, velocity in zip(tracks, velocities):
         first_move = velocity[np.linalg.norm(velocity, axis=-1) > 1e-6]

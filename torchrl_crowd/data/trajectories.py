@@ -15,6 +15,12 @@ Three formats are read into one dense container, :class:`Trajectories`:
 
 The output is a dense ``[T, P, 2]`` tensor over a uniform time grid with a presence mask, the
 layout the interaction extractor and the metrics work on.
+
+The grid step is found from the data, at any frame rate (29.97, 59.94, 24, 15 fps ...): the most
+common step between two rows of one person, in frame ids when the file has them (exact), in
+seconds otherwise, refined by a least-squares fit over the whole file when time stamps were
+printed with few decimals. A time stamp may lie up to :data:`GRID_TOLERANCE` of a step off the
+grid; farther off, the file is refused with its line, the value and the grid.
 """
 from __future__ import annotations
 
@@ -22,11 +28,13 @@ import csv
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Mapping
 
 import numpy as np
 import torch
 
-__all__ = ["Trajectories", "load_trajectories", "SGAN_FRAME_RATE", "BIWI_ETH_FRAME_RATE", "OBSMAT_ANNOTATION_DT"]
+__all__ = ["Trajectories", "load_trajectories", "validate_loader_options", "SGAN_FRAME_RATE", "BIWI_ETH_FRAME_RATE",
+           "OBSMAT_ANNOTATION_DT", "GRID_TOLERANCE", "MAX_GRID_ROWS_PER_STAMP", "FORMATS"]
 
 #: Frame ids per second in the Social-GAN pre-processed files (10 ids = 0.4 s).
 SGAN_FRAME_RATE = 25.0
@@ -35,7 +43,13 @@ BIWI_ETH_FRAME_RATE = 15.0
 #: Seconds between two annotated rows of an ETH ``obsmat.txt`` (annotation at 2.5 Hz).
 OBSMAT_ANNOTATION_DT = 0.4
 
-_FORMATS = ("sgan", "eth_obsmat", "csv")
+#: Largest distance of a time stamp from the file's time grid, in steps (printed time stamps are rounded).
+GRID_TOLERANCE = 0.05
+#: A grid may hold at most this many rows per distinct time stamp (plus 1000): more means a stray time.
+MAX_GRID_ROWS_PER_STAMP = 10
+#: The formats :func:`load_trajectories` reads.
+FORMATS = ("sgan", "eth_obsmat", "csv")
+_CSV_ROLES = ("id", "frame", "time", "x", "y")
 
 
 @dataclass
@@ -127,12 +141,15 @@ def load_trajectories(
     format: str = "sgan",
     *,
     frame_rate: float | None = None,
-    columns: dict[str, str | int] | None = None,
+    columns: Mapping[str, str | int] | None = None,
     delimiter: str | None = None,
     length_unit: float = 1.0,
     dtype: torch.dtype = torch.float32,
 ) -> Trajectories:
     """Read one recording of pedestrian trajectories.
+
+    Tracks of any length at any constant frame rate load: the grid step is found from the data
+    (see the module docstring), never rounded.
 
     Args:
         path: the text file.
@@ -140,11 +157,11 @@ def load_trajectories(
         frame_rate: frame ids per second. ``None`` picks the format's default: 25 for ``"sgan"``
             (15 for a file named ``biwi_eth*``, the 0.667 s fix), for ``"eth_obsmat"`` the most
             common frame-id step per 0.4 s (the 2.5 Hz annotation). Required for ``"csv"`` with a
-            ``frame`` column; ignored with a ``time`` column.
+            ``frame`` column; refused with a ``time`` column (its values are seconds already).
         columns: ``"csv"`` only — maps ``"id"``, ``"x"``, ``"y"`` and one of ``"frame"`` / ``"time"``
             to a header name or a 0-based column index (indices mean the file has no header).
             Default ``{"id": "id", "frame": "frame", "x": "x", "y": "y"}``.
-        delimiter: ``"csv"`` only; ``None`` sniffs it (comma, semicolon, TAB or space).
+        delimiter: ``"csv"`` only, one character; ``None`` sniffs it (comma, semicolon, TAB or space).
         length_unit: metres per file unit (e.g. 0.01 for centimetres); applied to x and y.
         dtype: float dtype of the positions.
 
@@ -153,180 +170,364 @@ def load_trajectories(
 
     Raises:
         FileNotFoundError: the file does not exist.
-        ValueError: an unknown format, a malformed row (the message names file and line), a
-            non-positive frame rate, duplicated (frame, person) rows, or frames off the grid.
+        ValueError: a bad option (see :func:`validate_loader_options`), a malformed row (the
+            message names file and line), duplicated (frame, person) rows, a time stamp off the
+            grid (file, line, value and grid), or a grid far longer than the file's distinct time
+            stamps (a stray frame id; file and lines of the gap).
     """
+    validate_loader_options(format, frame_rate=frame_rate, columns=columns, delimiter=delimiter,
+                            length_unit=length_unit)
     path = Path(path)
-    if format not in _FORMATS:
-        raise ValueError(f"load_trajectories: unknown format {format!r}; choose one of {_FORMATS}")
+    if path.is_dir():
+        raise FileNotFoundError(f"load_trajectories: {str(path)!r} is a folder; give one trajectory file")
     if not path.is_file():
         raise FileNotFoundError(f"load_trajectories: no such file {str(path)!r}")
-    if not (length_unit > 0 and math.isfinite(length_unit)):
-        raise ValueError(f"load_trajectories: length_unit must be a positive number of metres, got {length_unit}")
-    if frame_rate is not None and not (frame_rate > 0 and math.isfinite(frame_rate)):
-        raise ValueError(f"load_trajectories: frame_rate must be a positive number of frame ids per second, got {frame_rate}")
 
     if format == "sgan":
-        rows = _read_numeric_rows(path, min_columns=4, max_columns=4)
-        frames, ids, xy = rows[:, 0], rows[:, 1], rows[:, 2:4]
+        rows, lines = _read_numeric_rows(path, n_columns=4)
+        stamps, ids, xy = rows[:, 0], rows[:, 1], rows[:, 2:4]
         if frame_rate is None:
             frame_rate = BIWI_ETH_FRAME_RATE if path.name.startswith("biwi_eth") else SGAN_FRAME_RATE
-        times = frames / frame_rate
+        kind = "frame"
     elif format == "eth_obsmat":
-        rows = _read_numeric_rows(path, min_columns=8, max_columns=8)
-        frames, ids, xy = rows[:, 0], rows[:, 1], rows[:, [2, 4]]
+        rows, lines = _read_numeric_rows(path, n_columns=8)
+        stamps, ids, xy = rows[:, 0], rows[:, 1], rows[:, [2, 4]]
         if frame_rate is None:
-            frame_rate = _most_common_frame_step(frames, ids, path) / OBSMAT_ANNOTATION_DT
-        times = frames / frame_rate
+            frame_rate = _step_estimates(stamps, ids, str(path))[0] / OBSMAT_ANNOTATION_DT
+        kind = "frame"
     else:
-        ids, times, xy = _read_csv(path, columns, delimiter, frame_rate)
-    return _to_dense(ids, times, xy * length_unit, str(path), dtype)
+        ids, stamps, xy, lines, kind = _read_csv(path, columns, delimiter)
+        if kind == "time":
+            frame_rate = 1.0  # the stamps are seconds
+    return _to_dense(ids, stamps, float(frame_rate), kind, xy * length_unit, lines, str(path), dtype)
+
+
+def validate_loader_options(
+    format: str = "sgan",
+    *,
+    frame_rate: float | None = None,
+    columns: Mapping[str, str | int] | None = None,
+    delimiter: str | None = None,
+    length_unit: float = 1.0,
+    key_prefix: str = "",
+    error: type[Exception] = ValueError,
+) -> None:
+    """Check the options of :func:`load_trajectories` before any file is read.
+
+    Args:
+        format, frame_rate, columns, delimiter, length_unit: as in :func:`load_trajectories`.
+        key_prefix: put before each option's name in the messages (an eval recipe passes ``"data."``,
+            so that the message names the recipe key to set).
+        error: the exception type to raise (an eval recipe passes its ``RecipeError``).
+
+    Raises:
+        ``error`` naming the option, the value and the fix: an unknown format, a non-positive or
+        non-numeric ``frame_rate`` / ``length_unit``, ``columns`` / ``delimiter`` with a format other
+        than ``"csv"``, a ``columns`` mapping that does not map ``id``, ``x``, ``y`` and exactly one of
+        ``frame`` / ``time``, a ``frame`` column without ``frame_rate`` or a ``time`` column with one.
+    """
+    def name(option: str) -> str:
+        return f"{key_prefix}{option}" if key_prefix else f"load_trajectories: {option}"
+
+    if not isinstance(format, str) or format not in FORMATS:
+        raise error(f"{name('format')}: unknown format {format!r}; choose one of {FORMATS}")
+    if not _is_positive_number(length_unit):
+        raise error(f"{name('length_unit')} must be a positive number of metres per file unit "
+                    f"(1 for metres, 0.01 for centimetres), got {length_unit!r}")
+    if frame_rate is not None and not _is_positive_number(frame_rate):
+        raise error(f"{name('frame_rate')} must be a positive number of frame ids per second (e.g. 25, 29.97), "
+                    f"or null for the format's default; got {frame_rate!r}")
+    if format != "csv":
+        for option, value in (("columns", columns), ("delimiter", delimiter)):
+            if value is not None:
+                raise error(f"{name(option)} applies to format 'csv' only, and the format is {format!r}; "
+                            f"set {key_prefix}format=csv or drop {option}")
+        return
+    if delimiter is not None and not (isinstance(delimiter, str) and len(delimiter) == 1):
+        raise error(f"{name('delimiter')} must be one character (',', ';', TAB, ' '), or null to detect it; "
+                    f"got {delimiter!r}")
+    if columns is not None:
+        if not isinstance(columns, Mapping):
+            raise error(f"{name('columns')} must map roles to header names or 0-based indices, e.g. "
+                        f"{{id: ped, time: t, x: px, y: py}}; got {columns!r}")
+        unknown = sorted(str(role) for role in columns if role not in _CSV_ROLES)
+        if unknown:
+            raise error(f"{name('columns')}: unknown role(s) {unknown}; the roles are id, x, y and frame or time")
+        for role, value in columns.items():
+            by_name = isinstance(value, str) and value.strip() != ""
+            by_index = isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= 0
+            if not (by_name or by_index):
+                raise error(f"{name('columns')}.{role} must be a header name or a 0-based column index, got {value!r}")
+        kinds = {isinstance(value, str) for value in columns.values()}
+        if len(kinds) > 1:
+            raise error(f"{name('columns')}: map every role by header name or every role by index, not a mix; "
+                        f"got {dict(columns)}")
+        missing = [role for role in ("id", "x", "y") if role not in columns]
+        if missing:
+            raise error(f"{name('columns')} must map {missing} too; got {dict(columns)}")
+        if ("frame" in columns) == ("time" in columns):
+            raise error(f"{name('columns')} must map exactly one of 'frame' (frame ids, with frame_rate) or 'time' "
+                        f"(seconds); got {dict(columns)}")
+    has_frames = "frame" in (columns if columns is not None else _DEFAULT_CSV_COLUMNS)
+    if has_frames and frame_rate is None:
+        raise error(f"{name('frame_rate')}: a csv 'frame' column needs the frame ids per second (e.g. "
+                    f"{key_prefix}frame_rate=30), or map a 'time' column in seconds with {key_prefix}columns")
+    if not has_frames and frame_rate is not None:
+        raise error(f"{name('frame_rate')}={frame_rate!r} converts frame ids, but {key_prefix}columns maps a 'time' "
+                    "column (seconds); drop frame_rate")
 
 
 # ---------------------------------------------------------------------------------------------
 # parsing
 
-def _read_numeric_rows(path: Path, min_columns: int, max_columns: int) -> np.ndarray:
-    """Whitespace-separated numeric rows; blank lines skipped; any other defect names its line."""
+_DEFAULT_CSV_COLUMNS = {"id": "id", "frame": "frame", "x": "x", "y": "y"}
+
+
+def _is_positive_number(value) -> bool:
+    return (isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+            and math.isfinite(value) and value > 0)
+
+
+def _hint(option: str) -> str:
+    """How a user sets a loader option, as a keyword and as an eval-recipe key."""
+    return f"{option}= (eval recipe: data.{option})"
+
+
+def _read_text(path: Path) -> str:
+    try:
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as error:
+        line = path.read_bytes()[:error.start].count(b"\n") + 1
+        raise ValueError(f"{path}:{line}: not UTF-8 text (byte {error.object[error.start]:#04x}); "
+                         "is this a trajectory text file?") from None
+
+
+def _read_numeric_rows(path: Path, n_columns: int) -> tuple[np.ndarray, np.ndarray]:
+    """Whitespace-separated numeric rows and their 1-based line numbers; blank lines skipped.
+
+    Returns:
+        ``(values [N, n_columns]`` float64, ``lines [N]`` int64).
+    """
     values: list[list[float]] = []
-    with path.open("r", encoding="utf-8") as handle:
-        for line_number, line in enumerate(handle, start=1):
-            fields = line.split()
-            if not fields:
-                continue
-            if not (min_columns <= len(fields) <= max_columns):
-                raise ValueError(
-                    f"{path}:{line_number}: expected {min_columns} whitespace-separated numbers, found "
-                    f"{len(fields)} fields ({line.strip()[:80]!r}); is this the right format?"
-                )
-            try:
-                numbers = [float(field) for field in fields]
-            except ValueError:
-                raise ValueError(f"{path}:{line_number}: non-numeric field in {line.strip()[:80]!r}") from None
-            if not all(math.isfinite(number) for number in numbers):
-                raise ValueError(f"{path}:{line_number}: NaN or infinite value in {line.strip()[:80]!r}")
-            values.append(numbers)
+    line_numbers: list[int] = []
+    for line_number, line in enumerate(_read_text(path).splitlines(), start=1):
+        fields = line.split()
+        if not fields:
+            continue
+        if len(fields) != n_columns:
+            raise ValueError(
+                f"{path}:{line_number}: expected {n_columns} whitespace-separated numbers, found "
+                f"{len(fields)} fields ({line.strip()[:80]!r}); is this the right format?"
+            )
+        try:
+            numbers = [float(field) for field in fields]
+        except ValueError:
+            raise ValueError(f"{path}:{line_number}: non-numeric field in {line.strip()[:80]!r}") from None
+        if not all(math.isfinite(number) for number in numbers):
+            raise ValueError(f"{path}:{line_number}: NaN or infinite value in {line.strip()[:80]!r}")
+        values.append(numbers)
+        line_numbers.append(line_number)
     if not values:
         raise ValueError(f"{path}: no observations in the file")
-    return np.asarray(values, dtype=np.float64)
+    return np.asarray(values, dtype=np.float64), np.asarray(line_numbers, dtype=np.int64)
 
 
-def _read_csv(path: Path, columns, delimiter, frame_rate):
-    columns = dict(columns or {"id": "id", "frame": "frame", "x": "x", "y": "y"})
-    unknown = set(columns) - {"id", "frame", "time", "x", "y"}
-    if unknown:
-        raise ValueError(f"load_trajectories(csv): unknown column role(s) {sorted(unknown)}; use id, frame or time, x, y")
-    for role in ("id", "x", "y"):
-        if role not in columns:
-            raise ValueError(f"load_trajectories(csv): columns must map {role!r}; got {columns}")
-    if ("frame" in columns) == ("time" in columns):
-        raise ValueError("load_trajectories(csv): columns must map exactly one of 'frame' or 'time'")
-    if "frame" in columns and frame_rate is None:
-        raise ValueError("load_trajectories(csv): a 'frame' column needs frame_rate= (frame ids per second)")
-    by_index = all(isinstance(value, int) for value in columns.values())
-    if not by_index and any(isinstance(value, int) for value in columns.values()):
-        raise ValueError("load_trajectories(csv): map all columns by header name or all by index, not a mix")
-
-    with path.open("r", encoding="utf-8", newline="") as handle:
-        text = handle.read()
-    lines = text.splitlines()
+def _read_csv(path: Path, columns, delimiter):
+    """``(ids [N], stamps [N], xy [N, 2], lines [N], "frame" | "time")`` of a delimited file."""
+    columns = dict(columns if columns is not None else _DEFAULT_CSV_COLUMNS)
+    by_index = all(not isinstance(value, str) for value in columns.values())
+    lines = _read_text(path).splitlines()
     if not any(line.strip() for line in lines):
         raise ValueError(f"{path}: no observations in the file")
     if delimiter is None:
-        sample = "\n".join(lines[:20])
+        sample = "\n".join(line for line in lines[:20] if line.strip())
         try:
             delimiter = csv.Sniffer().sniff(sample, delimiters=",;\t ").delimiter
         except csv.Error:
-            raise ValueError(f"{path}: cannot detect the delimiter; pass delimiter=") from None
+            raise ValueError(f"{path}: cannot detect the delimiter; set {_hint('delimiter')}") from None
     reader = csv.reader(lines, delimiter=delimiter, skipinitialspace=True)
     first_line = 1
     if by_index:
-        index = dict(columns)
+        index = {role: int(value) for role, value in columns.items()}
     else:
-        header = next(reader)
+        header = [name.strip() for name in next(reader)]
         first_line = 2
-        header = [name.strip() for name in header]
         missing = [name for name in columns.values() if name not in header]
         if missing:
-            raise ValueError(f"{path}:1: header {header} lacks column(s) {missing}; fix columns=")
+            read_as = (f" (read with delimiter {delimiter!r}: is that the file's? set {_hint('delimiter')})"
+                       if len(header) == 1 else "")
+            raise ValueError(f"{path}:1: the header {header} lacks column(s) {missing}{read_as}; map the roles id, x, y "
+                             f"and frame or time to its names with {_hint('columns')}, now {columns}")
         index = {role: header.index(name) for role, name in columns.items()}
-    time_role = "frame" if "frame" in index else "time"
-    order = ("id", time_role, "x", "y")
-    values = []
+    kind = "frame" if "frame" in index else "time"
+    order = ("id", kind, "x", "y")
+    values, line_numbers = [], []
     for line_number, fields in enumerate(reader, start=first_line):
         if not fields or all(not field.strip() for field in fields):
             continue
         try:
             numbers = [float(fields[index[role]]) for role in order]
         except IndexError:
-            raise ValueError(f"{path}:{line_number}: too few fields ({len(fields)}) for columns {columns}") from None
+            raise ValueError(f"{path}:{line_number}: {len(fields)} field(s) split by {delimiter!r}, too few for "
+                             f"columns {columns}; check {_hint('columns')} and {_hint('delimiter')}") from None
         except ValueError:
-            raise ValueError(f"{path}:{line_number}: non-numeric field in {delimiter.join(fields)[:80]!r}") from None
+            header_hint = (f"; columns mapped by index mean the file has no header: map them by header name with "
+                           f"{_hint('columns')}" if by_index and line_number == 1 else "")
+            raise ValueError(f"{path}:{line_number}: non-numeric field in "
+                             f"{delimiter.join(fields)[:80]!r}{header_hint}") from None
         if not all(math.isfinite(number) for number in numbers):
             raise ValueError(f"{path}:{line_number}: NaN or infinite value in {delimiter.join(fields)[:80]!r}")
         values.append(numbers)
+        line_numbers.append(line_number)
     if not values:
         raise ValueError(f"{path}: no observations in the file")
     rows = np.asarray(values, dtype=np.float64)
-    times = rows[:, 1] / frame_rate if time_role == "frame" else rows[:, 1]
-    return rows[:, 0], times, rows[:, 2:4]
+    return rows[:, 0], rows[:, 1], rows[:, 2:4], np.asarray(line_numbers, dtype=np.int64), kind
 
 
-def _most_common_frame_step(frames: np.ndarray, ids: np.ndarray, path: Path) -> float:
-    """The most common frame-id difference between consecutive rows of the same person."""
-    order = np.lexsort((frames, ids))
+# ---------------------------------------------------------------------------------------------
+# the time grid
+
+def _step_estimates(stamps: np.ndarray, ids: np.ndarray, source: str) -> tuple[float, float]:
+    """The most common step between consecutive rows of one person, in the stamps' unit.
+
+    Steps within ``2 * GRID_TOLERANCE`` (relative) of each other count as one, so steps of
+    time stamps printed with few decimals (0.033, 0.034 for 29.97 fps) are found together.
+
+    Returns:
+        ``(mode, mean)``: the most common exact step of that cluster, and the cluster's mean
+        (accurate to the print precision over the number of steps: a person's steps add up to
+        its last minus its first time stamp).
+    """
+    order = np.lexsort((stamps, ids))
     same_person = ids[order][1:] == ids[order][:-1]
-    steps = np.diff(frames[order])[same_person]
-    steps = steps[steps > 0]
+    steps = np.diff(stamps[order])[same_person]
+    steps = np.sort(steps[steps > 0])
     if steps.size == 0:
-        raise ValueError(f"{path}: no person is seen twice; cannot infer the frame rate, pass frame_rate=")
-    values, counts = np.unique(np.round(steps, 6), return_counts=True)
-    return float(values[np.argmax(counts)])
+        raise ValueError(f"{source}: no person is seen at two different times, so the time step cannot be found")
+    spread = 2 * GRID_TOLERANCE
+    low = np.searchsorted(steps, steps * (1 - spread), side="left")
+    high = np.searchsorted(steps, steps * (1 + spread), side="right")
+    best = int(np.argmax(high - low))
+    cluster = steps[low[best]:high[best]]
+    values, counts = np.unique(cluster, return_counts=True)
+    return float(values[np.argmax(counts)]), float(cluster.mean())
 
 
-def _to_dense(ids: np.ndarray, times: np.ndarray, xy: np.ndarray, source: str, dtype: torch.dtype) -> Trajectories:
-    """Scatter (id, time, xy) rows onto a uniform grid whose step is the most common time step."""
-    unique_times = np.unique(times)
-    if unique_times.size < 2:
+def _segments(unique_stamps: np.ndarray, stamps: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """Split the time line at gaps longer than 1.5 steps: ``(segment_starts [S], segment_of_row [N])``."""
+    breaks = np.flatnonzero(np.diff(unique_stamps) > 1.5 * step) + 1
+    starts = unique_stamps[np.concatenate([[0], breaks])]
+    return starts, np.searchsorted(starts, stamps, side="right") - 1
+
+
+def _refine_step(offsets: np.ndarray, step: float) -> float:
+    """Least-squares grid step of ``offsets`` (distances from their segment's start), grown in horizon.
+
+    Fitting the nearby offsets first keeps the step accurate enough to count the steps of the far
+    ones, however long the track.
+    """
+    horizon = 64.0
+    for _ in range(64):
+        near = offsets <= horizon * step
+        in_steps = offsets[near] / step
+        counts = np.rint(in_steps)
+        fit = (counts > 0) & (np.abs(in_steps - counts) <= GRID_TOLERANCE)  # a stray row does not bend the grid
+        if fit.any():
+            step = float((counts[fit] * offsets[near][fit]).sum() / np.square(counts[fit]).sum())
+        if near.all():
+            break
+        horizon *= 4.0
+    return step
+
+
+def _to_dense(ids: np.ndarray, stamps: np.ndarray, rate: float, kind: str, xy: np.ndarray, lines: np.ndarray,
+              source: str, dtype: torch.dtype) -> Trajectories:
+    """Scatter (id, stamp, xy) rows onto a uniform grid; ``stamps / rate`` are seconds.
+
+    ``kind`` is ``"frame"`` (stamps are frame ids, ``rate`` ids per second) or ``"time"`` (seconds,
+    ``rate`` 1).
+    """
+    def describe(stamp: float) -> str:
+        return f"frame id {stamp:.10g} ({stamp / rate:.4f} s)" if kind == "frame" else f"time {stamp:.10g} s"
+
+    unique_stamps = np.unique(stamps)
+    if unique_stamps.size < 2:
         raise ValueError(f"{source}: all observations share one time stamp; nothing to walk")
-    dt = _most_common_frame_step(times, ids, Path(source))
+    mode, mean = _step_estimates(stamps, ids, source)
     # After a stretch with nobody in view an annotation may restart with another phase (ETH seq_eth
     # does, by 3 or 5 frame ids): each such segment keeps its own grid and is shifted onto the
     # global one by less than a step, so speeds and relative timing inside a segment are exact.
-    segment_breaks = np.flatnonzero(np.diff(unique_times) > 1.5 * dt) + 1
-    segment_starts = unique_times[np.concatenate([[0], segment_breaks])]
-    segment_of_time = np.searchsorted(segment_starts, times, side="right") - 1
-    segment_first_index = np.ceil((segment_starts - unique_times[0]) / dt - 1e-6).astype(np.int64)
-    offset_float = (times - segment_starts[segment_of_time]) / dt
-    offset = np.rint(offset_float).astype(np.int64)
-    off_grid = np.abs(offset_float - offset) > 1e-3
+    starts, segment = _segments(unique_stamps, stamps, mode)
+    offsets = stamps - starts[segment]
+    exact = np.abs(offsets / mode - np.rint(offsets / mode)) <= 1e-6
+    if exact.mean() >= 0.9:
+        step = mode  # frame ids (or times) exactly on a grid, but for a few strays: keep its step exactly
+    else:
+        step = _refine_step(offsets, mean)
+        starts, segment = _segments(unique_stamps, stamps, step)
+        offsets = stamps - starts[segment]
+        step = _refine_step(offsets, step)
+    step_text = f"{step:.10g} frame ids = {step / rate:.6g} s" if kind == "frame" else f"{step:.6g} s"
+
+    in_steps = offsets / step
+    counts = np.rint(in_steps)
+    deviation = np.abs(in_steps - counts)
+    off_grid = deviation > GRID_TOLERANCE
     if off_grid.any():
-        bad = float(times[np.argmax(off_grid)])
+        bad = np.flatnonzero(off_grid)
+        row = int(bad[np.argmin(lines[bad])])
+        if bad.size <= max(1, stamps.size // 100):
+            advice = "a mistyped time stamp? Fix that row"
+        else:
+            advice = "the file is not sampled at one rate: resample it onto a uniform step"
+            if kind == "time":
+                advice += (", or, if its times were printed with too few decimals, give frame ids with "
+                           f"{_hint('frame_rate')} and a 'frame' entry in {_hint('columns')}")
         raise ValueError(
-            f"{source}: time {bad:.4f} s is not on the {dt:.4f} s grid of this file; resample the file "
-            "or pass the right frame_rate"
+            f"{source}:{int(lines[row])}: {describe(stamps[row])} lies {deviation[row]:.2f} steps off this file's time "
+            f"grid (step {step_text}, the most common step between two rows of one person; grid from "
+            f"{describe(starts[segment[row]])}; tolerance {GRID_TOLERANCE} steps). {bad.size} of {stamps.size} rows "
+            f"are off the grid: {advice}."
         )
-    grid_index = segment_first_index[segment_of_time] + offset
-    person_ids, person_index = np.unique(ids, return_inverse=True)
+
+    # a segment start within tolerance of the global grid sits on it; otherwise it moves to the next row
+    first = (starts - unique_stamps[0]) / step
+    first_index = np.where(np.abs(first - np.rint(first)) <= GRID_TOLERANCE, np.rint(first), np.ceil(first))
+    grid_index = (first_index[segment] + counts).astype(np.int64)
     n_frames = int(grid_index.max()) + 1
-    flat = grid_index * len(person_ids) + person_index
-    if np.unique(flat).size != flat.size:
-        duplicate = np.unique(flat, return_counts=True)
-        key = duplicate[0][np.argmax(duplicate[1])]
+    if n_frames > MAX_GRID_ROWS_PER_STAMP * unique_stamps.size + 1000:
+        gaps = np.diff(unique_stamps)
+        widest = int(np.argmax(gaps))
+        before, after = unique_stamps[widest], unique_stamps[widest + 1]
+        line_before, line_after = int(lines[stamps == before].min()), int(lines[stamps == after].min())
         raise ValueError(
-            f"{source}: person {person_ids[key % len(person_ids)]:g} has two rows at time "
-            f"{unique_times[0] + dt * (key // len(person_ids)):.3f} s; remove the duplicate"
+            f"{source}: refusing a time grid of {n_frames:,} rows (step {step_text}) for {unique_stamps.size:,} "
+            f"distinct time stamps. The widest gap, {gaps[widest] / step:,.0f} steps, lies between line {line_before} "
+            f"({describe(before)}) and line {line_after} ({describe(after)}): a stray or mistyped time stamp? Fix or "
+            "remove that row, or split the file at the gap."
+        )
+    person_ids, person_index = np.unique(ids, return_inverse=True)
+    flat = grid_index * len(person_ids) + person_index
+    cells, first_row, cell_count = np.unique(flat, return_index=True, return_counts=True)
+    if cells.size != flat.size:
+        duplicate = int(np.argmax(cell_count))
+        rows = np.flatnonzero(flat == cells[duplicate])
+        raise ValueError(
+            f"{source}:{int(lines[rows].min())}: person {person_ids[person_index[first_row[duplicate]]]:g} has "
+            f"{'two' if rows.size == 2 else rows.size} rows at {describe(stamps[rows[0]])} (lines {sorted(int(line) for line in lines[rows])}); "
+            "remove the duplicate"
         )
     positions = np.full((n_frames, len(person_ids), 2), np.nan)
     positions[grid_index, person_index] = xy
     present = np.zeros((n_frames, len(person_ids)), dtype=bool)
     present[grid_index, person_index] = True
-    grid_times = unique_times[0] + dt * np.arange(n_frames)
+    grid_times = (unique_stamps[0] + step * np.arange(n_frames)) / rate
     return Trajectories(
         positions=torch.as_tensor(positions, dtype=dtype),
         present=torch.as_tensor(present),
         times=torch.as_tensor(grid_times, dtype=torch.float64),
         person_ids=torch.as_tensor(np.rint(person_ids).astype(np.int64)),
-        dt=float(dt),
+        dt=float(step / rate),
         source=source,
     )

@@ -17,7 +17,6 @@ Library entry points: :func:`evaluate_crowd` (one model on a set of episodes) an
 """
 from __future__ import annotations
 
-import argparse
 import copy
 import csv
 import glob
@@ -32,7 +31,13 @@ from typing import Any, Mapping, Sequence
 import torch
 import yaml
 
-from torchrl_crowd.data import InteractionEpisodes, extract_interactions, load_trajectories
+from torchrl_crowd.data import (
+    InteractionEpisodes,
+    extract_interactions,
+    load_trajectories,
+    validate_interaction_options,
+    validate_loader_options,
+)
 from torchrl_crowd.eval.metrics import (
     ade_fde_k,
     count_collisions,
@@ -44,8 +49,9 @@ from torchrl_crowd.eval.metrics import (
 )
 from torchrl_crowd.eval.replay import ReplayResult, replay_episodes
 from torchrl_crowd.eval.robot import NavigationSummary, summarize_navigation
+from torchrl_crowd.recipes import RecipeError
 
-__all__ = ["CrowdEvaluation", "real_features", "evaluate_crowd", "evaluate_robot", "load_eval_recipe", "main",
+__all__ = ["CrowdEvaluation", "real_features", "evaluate_crowd", "evaluate_robot", "load_eval_recipe", "run_eval",
            "DEFAULT_RECIPE"]
 
 #: Every key an eval recipe may set, with its default (a recipe file overrides a subset).
@@ -54,12 +60,18 @@ DEFAULT_RECIPE: dict[str, Any] = {
         "root": "../shared/data/eth_ucy",  # relative to the project root
         "format": "sgan",
         "frame_rate": None,
+        # csv only: role -> header name or 0-based index, one-character delimiter (null: detected)
+        "columns": None,
+        "delimiter": None,
+        "length_unit": 1.0,  # metres per file unit
         "scenes": {},  # scene name -> list of files relative to data.root
     },
+    # 0 or null switches a rule off (docs/data.md); verbose prints what each rule rejected
     "interactions": {
         "window_size": 3.5, "dt": 0.4, "min_agents": 2, "max_agents": 3, "interaction_distance": 2.0,
         "ignore_distance": 2.0, "static_speed": 0.3, "group_distance": 1.5, "group_velocity_difference": 0.4,
         "min_duration": 2.0, "min_travel": 1.5, "v_pref_quantile": 0.9, "radius": 0.3, "max_episodes": None,
+        "verbose": False,
     },
     # num_threads: torch threads of the replay loop (1: on a machine whose cores are busy, more threads
     # make small ops many times slower); fast: stop each run at its last real arrival, scan walking humans only
@@ -307,7 +319,7 @@ def _project_root(recipe_path: Path) -> Path:
 
 
 #: recipe mappings whose keys are free (not checked against DEFAULT_RECIPE)
-_FREE_FORM = ("data.scenes", "replay.env", "metrics.ranges", "models.learned_kwargs")
+_FREE_FORM = ("data.scenes", "data.columns", "replay.env", "metrics.ranges", "models.learned_kwargs")
 
 
 def _merge(defaults: dict, user: Mapping, prefix: str = "") -> dict:
@@ -368,9 +380,26 @@ def load_eval_recipe(path: str | Path, overrides: Sequence[str] = ()) -> tuple[d
     recipe = _merge(DEFAULT_RECIPE, user)
     for override in overrides:
         _apply_override(recipe, override)
-    if not recipe["data"]["scenes"]:
-        raise ValueError(f"eval: {path} lists no data.scenes (scene name -> files under data.root)")
+    _check_data_keys(recipe, path)
     return recipe, _project_root(path)
+
+
+def _check_data_keys(recipe: dict, path: Path) -> None:
+    """The ``data`` and ``interactions`` sections, checked before anything is read or written."""
+    data = recipe["data"]
+    if not isinstance(data["scenes"], Mapping) or not data["scenes"]:
+        raise RecipeError(f"data.scenes: {path} lists no scenes; map scene names to files under data.root, "
+                          "e.g. data.scenes={zara1: [raw/all_data/crowds_zara01.txt]}")
+    for scene, files in data["scenes"].items():
+        files = [files] if isinstance(files, str) else files
+        if not isinstance(files, list) or not files or not all(isinstance(file, str) and file for file in files):
+            raise RecipeError(f"data.scenes.{scene} must be a file or a list of files under data.root, got {files!r}")
+    if not isinstance(data["root"], str) or not data["root"]:
+        raise RecipeError(f"data.root must be the folder holding the recordings, got {data['root']!r}")
+    validate_loader_options(data["format"], frame_rate=data["frame_rate"], columns=data["columns"],
+                            delimiter=data["delimiter"], length_unit=data["length_unit"], key_prefix="data.",
+                            error=RecipeError)
+    validate_interaction_options(recipe["interactions"], key_prefix="interactions.", error=RecipeError)
 
 
 def _resolve(root: Path, value: str | Path) -> Path:
@@ -426,11 +455,13 @@ def _load_episodes(recipe: dict, root: Path) -> InteractionEpisodes:
     for scene, files in data["scenes"].items():
         files = [files] if isinstance(files, str) else list(files)
         for file in files:
-            recordings.append(load_trajectories(_resolve(data_root, file), data["format"], frame_rate=data["frame_rate"]))
+            recordings.append(load_trajectories(_resolve(data_root, file), data["format"], frame_rate=data["frame_rate"],
+                                                columns=data["columns"], delimiter=data["delimiter"],
+                                                length_unit=data["length_unit"]))
             names.append(scene)
-    episodes = extract_interactions(recordings, scene_names=names, **recipe["interactions"])
+    episodes, report = extract_interactions(recordings, scene_names=names, return_report=True, **recipe["interactions"])
     if len(episodes) == 0:
-        raise ValueError("eval: the interaction thresholds leave no episode; relax interactions.* in the recipe")
+        raise ValueError(f"eval: no interaction episode in data.scenes: {report.explain('interactions.')}")
     return episodes
 
 
@@ -492,18 +523,24 @@ def _recipe_table(path: str) -> Any:
     return user.get("table") if isinstance(user, Mapping) else None
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``torchrl-crowd eval RECIPE [--out DIR] [key.path=value ...]``; a recipe with ``table: table2`` runs
-    :mod:`torchrl_crowd.eval.table2` (exit 2 with one line on stderr for a bad Table II recipe)."""
+def run_eval(recipe_path: str | Path, overrides: Sequence[str] = (), out: str | Path | None = None) -> int:
+    """Run an eval recipe (what ``torchrl-crowd eval RECIPE [--out DIR] [key.path=value ...]`` does).
+
+    A recipe with ``table: table2`` runs :mod:`torchrl_crowd.eval.table2` (exit 2 with one line on
+    stderr for a bad Table II recipe); any other recipe is a Table I recipe (module docstring).
+
+    Args:
+        recipe_path: eval recipe YAML, e.g. ``recipes/eval/table1.yaml``.
+        overrides: ``key.path=value`` strings.
+        out: output folder (default: the recipe's ``out``, relative to the project root).
+
+    Returns:
+        The exit status (0 on success).
+    """
     from torchrl_crowd.eval.figures import plot_episodes, plot_feature_histograms, plot_replay_trajectories
 
-    parser = argparse.ArgumentParser(prog="torchrl-crowd eval", description="evaluate crowd models against real pedestrians (Table I), or robots among crowds (a recipe with table: table2)")
-    parser.add_argument("recipe", help="eval recipe YAML, e.g. recipes/eval/table1.yaml")
-    parser.add_argument("overrides", nargs="*", help="key.path=value overrides, e.g. data.root=/data/eth_ucy replay.samples=5")
-    parser.add_argument("--out", default=None, help="output folder (default: the recipe's 'out', relative to the project root)")
-    args = parser.parse_intermixed_args(list(argv) if argv is not None else None)
-
-    table = _recipe_table(args.recipe)
+    recipe_path, overrides = str(recipe_path), list(overrides)
+    table = _recipe_table(recipe_path)
     if table is not None:  # `table: table2` selects the robot-navigation runner; Table I recipes have no such key
         if table != "table2":
             print(f"torchrl-crowd eval: table: unknown table {table!r}; choose 'table2' (a Table I recipe has no "
@@ -511,21 +548,19 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 2
         from torchrl_crowd.eval.table2 import cli as table2_cli
 
-        return table2_cli(args.recipe, args.overrides, args.out)
+        return table2_cli(recipe_path, overrides, out)
 
-    recipe, root = load_eval_recipe(args.recipe, args.overrides)
+    recipe, root = load_eval_recipe(recipe_path, overrides)
     from torchrl_crowd.train import tune_malloc
 
     tune_malloc()  # the replay's per-step scans are MB-sized: keep them on the heap (DESIGN §6)
-    out = Path(args.out) if args.out else _resolve(root, recipe["out"])
-    out.mkdir(parents=True, exist_ok=True)
+    out = Path(out) if out else _resolve(root, recipe["out"])
     device = recipe["replay"]["device"]
     started = time.perf_counter()
 
-    episodes = _load_episodes(recipe, root)
-    counts = episodes.active.sum(-1)
-    print(f"eval: {len(episodes)} episodes ({int((counts == 2).sum())} with 2 people, {int((counts == 3).sum())} with 3) "
-          f"from {sorted(set(episodes.scenes))}")
+    episodes = _load_episodes(recipe, root)  # a bad data.root or file fails before the out directory is made
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"eval: {episodes.summary()} from {sorted(set(episodes.scenes))}")
     plot_episodes(episodes, out / "episodes.png", max_episodes=16,
                   title=f"Real interaction episodes (first 16 of {len(episodes)}), window {episodes.window_size:g} m")
     models = _load_models(recipe, root, device)
@@ -567,10 +602,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         window_size=episodes.window_size, max_samples=recipe["figures"]["samples"],
         title=f"Episode {index} ({episodes.scenes[index]}, t = {float(episodes.start_times[index]):.1f} s): real vs simulated",
     )
-    summary = {"recipe": str(Path(args.recipe)), "episodes": len(episodes), "scenes": scenes,
+    summary = {"recipe": str(Path(recipe_path)), "episodes": len(episodes), "scenes": scenes,
                "models": [name for name, _ in models], "rows": rows, "figure_episode": index,
                "seconds": time.perf_counter() - started, "config": recipe}
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str), encoding="utf-8")
     print(f"eval: wrote table1.csv, table1.md, features.png, trajectories.png, episodes.png, summary.json "
           f"to {out} in {summary['seconds']:.1f} s")
     return 0
+
+
+def __getattr__(name: str):
+    # the command line is torchrl_crowd._cli.eval (library modules hold no argparse); the old name still imports
+    if name == "main":
+        from torchrl_crowd._cli.eval import main
+
+        return main
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
