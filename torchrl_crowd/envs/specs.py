@@ -4,7 +4,8 @@ from __future__ import annotations
 import torch
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 
-__all__ = ["group_observation_spec", "group_action_spec", "world_spec", "done_spec", "INFO_FLOAT_KEYS"]
+__all__ = ["group_observation_spec", "group_action_spec", "world_spec", "done_spec", "flat_observation_size",
+           "INFO_FLOAT_KEYS", "STATE_SIZE", "OBSERVATION_MODES"]
 
 #: per-agent float info entries and their trailing size
 INFO_FLOAT_KEYS = {
@@ -24,16 +25,38 @@ def _flag(shape, device) -> Categorical:
     return Categorical(2, shape=torch.Size(shape), dtype=torch.bool, device=device)
 
 
-def group_observation_spec(batch: int, n: int, n_rays: int, max_range: float, scans: bool, device) -> Composite:
-    """Observation + info spec of one group with ``n`` agents: ``Composite`` of shape ``[batch, n]``."""
-    obs = {"state": Unbounded(shape=(batch, n, 6), device=device)}
-    if scans:
-        obs["scan"] = Bounded(0.0, max_range, shape=(batch, n, n_rays), device=device)
+#: size of the ``state`` observation: d_g, h_g, v_forward, v_left, v_pref, radius
+STATE_SIZE = 6
+
+#: values of ``CrowdEnv(observation_mode=...)``
+OBSERVATION_MODES = ("nested", "flat")
+
+
+def flat_observation_size(n_rays: int, scans: bool) -> int:
+    """``D`` of a flat observation: the :data:`STATE_SIZE` state entries, then ``n_rays`` ranges if the group scans."""
+    return STATE_SIZE + (n_rays if scans else 0)
+
+
+def group_observation_spec(batch: int, n: int, n_rays: int, max_range: float, scans: bool, device,
+                           flat: bool = False) -> Composite:
+    """Observation + info spec of one group with ``n`` agents: ``Composite`` of shape ``[batch, n]``.
+
+    ``flat=False``: ``observation`` is ``Composite(state=[batch, n, 6], scan=[batch, n, n_rays])``.
+    ``flat=True``: ``observation`` is one ``Unbounded`` ``[batch, n, D]`` tensor, the state then the
+    scan (:func:`flat_observation_size`); unbounded because the state part is.
+    """
+    if flat:
+        observation = Unbounded(shape=(batch, n, flat_observation_size(n_rays, scans)), device=device)
+    else:
+        obs = {"state": Unbounded(shape=(batch, n, STATE_SIZE), device=device)}
+        if scans:
+            obs["scan"] = Bounded(0.0, max_range, shape=(batch, n, n_rays), device=device)
+        observation = Composite(obs, shape=(batch, n), device=device)
     info = {key: Unbounded(shape=(batch, n, size), device=device) for key, size in INFO_FLOAT_KEYS.items()}
     info.update(reached_goal=_flag((batch, n, 1), device), collided=_flag((batch, n, 1), device),
                 active=_flag((batch, n, 1), device))
     return Composite(
-        observation=Composite(obs, shape=(batch, n), device=device),
+        observation=observation,
         info=Composite(info, shape=(batch, n), device=device),
         shape=(batch, n),
         device=device,
@@ -55,6 +78,7 @@ def world_spec(batch: int, n_agents: int, n_walls: int, device) -> Composite:
         radius=f(n_agents), v_pref=f(n_agents), omega_max=f(n_agents),
         active=_flag((batch, n_agents), device), done=_flag((batch, n_agents), device),
         is_robot=_flag((batch, n_agents), device), walls=f(n_walls, 2, 2), time=f(1), dt=f(1),
+        holonomic=_flag((batch, n_agents), device), max_range=f(1), fov_deg=f(n_agents),
         shape=(batch,), device=device,
     )
 
