@@ -69,6 +69,7 @@ nav:
   - Installation: installation.md
   - Quickstart: quickstart.md
   - TensorDict layout: tensordict.md
+  - TorchRL, PettingZoo, VMAS, gymnasium: interop.md
   - Scenarios:
       - scenarios/index.md
       - Circle cross: scenarios/circle_cross.md
@@ -86,6 +87,7 @@ nav:
   - Evaluation: evaluation.md
   - Real data: data.md
   - Benchmarks: benchmarks.md
+  - Reliability: reliability.md
   - API reference:
       - api/index.md
       - torchrl_crowd.sim: api/sim.md

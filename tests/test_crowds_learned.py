@@ -108,5 +108,5 @@ def test_bad_arguments(run_dir, tmp_path):
     with pytest.raises(FileNotFoundError, match="no checkpoint"):
         LearnedCrowd.load(tmp_path / "nothing")
     crowd = LearnedCrowd.load(run_dir)
-    with pytest.raises(ValueError, match="expected stacked scans|expected scans"):
+    with pytest.raises(ValueError, match=r"n_rays=64, this env casts 32 rays"):
         CrowdEnv("open_room", num_envs=1, n_humans=2, robot=False, n_rays=32).rollout(2, policy=crowd)

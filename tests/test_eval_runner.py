@@ -66,12 +66,13 @@ def test_overrides_and_recipe_errors(tmp_path):
         load_eval_recipe(_recipe(tmp_path), ["replay.samples"])
     missing = _recipe(tmp_path, models={"rule_based": [], "learned": ["runs/crowd/none/checkpoints/last.pt"]})
     with pytest.raises(FileNotFoundError, match="learned checkpoint"):
-        cli_main(["eval", str(missing), "--out", str(tmp_path / "x")])
+        cli_main(["--traceback", "eval", str(missing), "--out", str(tmp_path / "x")])
     no_data = _recipe(tmp_path, data={"root": str(tmp_path / "nowhere"), "scenes": {"a": ["a.txt"]}})
     with pytest.raises(FileNotFoundError, match="data.root"):
-        cli_main(["eval", str(no_data), "--out", str(tmp_path / "y")])
+        cli_main(["--traceback", "eval", str(no_data), "--out", str(tmp_path / "y")])
     with pytest.raises(ValueError, match="unknown crowd model"):
-        cli_main(["eval", str(_recipe(tmp_path, models={"rule_based": ["orcaa"]})), "--out", str(tmp_path / "z")])
+        cli_main(["--traceback", "eval", str(_recipe(tmp_path, models={"rule_based": ["orcaa"]})), "--out",
+                  str(tmp_path / "z")])
 
 
 def test_shipped_table1_recipe_reads():

@@ -65,3 +65,21 @@ def test_wrong_agent_count_raises():
         critic.values(torch.randn(2, 4, 6))
     with pytest.raises(ValueError):
         CentralCritic(feature_dim=6, n_agents=0)
+
+
+def test_latent_conditioned_critic_reads_the_code_and_refuses_a_missing_one():
+    torch.manual_seed(0)
+    critic = CentralCritic(feature_dim=6, n_agents=2, hidden=(16,), condition_dim=3)
+    feature = torch.randn(4, 2, 6)
+    codes = torch.nn.functional.one_hot(torch.tensor([0, 1]), 3).float().expand(4, 2, 3)
+    other = torch.nn.functional.one_hot(torch.tensor([2, 1]), 3).float().expand(4, 2, 3)
+    v_aux = critic.values(feature, condition=codes)[1]
+    v_aux_other = critic.values(feature, condition=other)[1]
+    assert not torch.allclose(v_aux[:, 0], v_aux_other[:, 0])
+    td = td_with(feature)
+    with pytest.raises(KeyError, match="latent"):
+        critic(td)
+    td["humans", "observation", "latent"] = codes
+    assert torch.allclose(critic(td)["humans", "state_value_aux"], v_aux)
+    with pytest.raises(ValueError, match="condition_dim=3"):
+        critic.values(feature)

@@ -55,7 +55,17 @@ def test_pooled_input_gives_the_same_embedding():
     pooled = enc.pool(scan)
     assert pooled.shape == (2, 5, 3, 80)
     assert torch.equal(pooled[0, 0, 0, 0], scan[0, 0, 0, :9].min())
-    assert torch.allclose(enc(pooled), enc(scan))
+    assert torch.allclose(enc(pooled, pooled=True), enc(scan))
+
+
+def test_a_raw_scan_of_pool_bins_rays_is_not_taken_as_pooled():
+    enc = ScanEncoder(n_rays=64, pool_bins=16)
+    with pytest.raises(ValueError, match=r"n_rays=64"):
+        enc(torch.rand(2, 16))  # a 16-ray scan, not 16 pooled bins
+    with pytest.raises(ValueError, match=r"pooled scans \[\.\.\., 16\]"):
+        enc(torch.rand(2, 64), pooled=True)
+    with pytest.raises(ValueError, match="does not pool"):
+        ScanEncoder(n_rays=64, pool_bins=None)(torch.rand(2, 64), pooled=True)
 
 
 @pytest.mark.parametrize("n_stack", [1, 3])

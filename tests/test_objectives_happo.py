@@ -330,7 +330,8 @@ def test_crowd_env_integration_with_recurrent_encoder():
         HAPPOLoss(actor, critic, encoder=encoder, chunk_length=4)._chunk(batch)
     with torch.no_grad():  # pooling the batch once leaves f_β unchanged
         pooled = loss.prepool(batch)
-        assert pooled["humans", "observation", "scan"].shape[-1] == 80
+        assert pooled["humans", "observation", "scan_pooled"].shape[-1] == 80
+        assert ("humans", "observation", "scan") not in pooled.keys(True)
         assert torch.allclose(loss.features(pooled), loss.features(batch), atol=1e-6)
     opt_a = torch.optim.Adam(loss.actor_parameters(), lr=1e-3)
     opt_c = torch.optim.Adam(loss.critic_parameters(), lr=1e-3)

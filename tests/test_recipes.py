@@ -177,8 +177,8 @@ def test_schema_defaults_are_admissible():
 def test_human_time_penalty_is_off_by_default_and_reaches_the_env():
     from torchrl_crowd.recipes import build_env
 
-    base = {"env": {"scenario": "open_room", "n_humans": 2, "num_envs": 2, "n_rays": 8}, "latent": {"n_codes": 0},
-            "lagrangian": {"mode": "none"}}
+    base = {"env": {"scenario": "open_room", "n_humans": 2, "num_envs": 2, "n_rays": 16}, "model": {"pool_bins": 16},
+            "latent": {"n_codes": 0}, "lagrangian": {"mode": "none"}}
     assert build_env(load_recipe_dict(base)).base_env.rewards["humans"].time_penalty == 0.0
     penalised = load_recipe_dict({**base, "env": {**base["env"], "human_time_penalty": 0.5}})
     rewards = build_env(penalised).base_env.rewards

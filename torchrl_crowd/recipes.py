@@ -41,6 +41,7 @@ __all__ = [
     "build_env",
     "build_robot_env",
     "build_networks",
+    "check_out_dir",
     "Field",
     "Recipe",
     "RecipeError",
@@ -145,6 +146,12 @@ SCHEMA: dict[str, Any] = {
         "critic_hidden": Field("int_list", [256, 256], "critic MLP widths"),
         "discriminator_hidden": Field("int_list", [128], "discriminator MLP widths"),
         "centralised_critic": Field("bool", True, "critic reads all humans' features (CTDE); false: own feature only"),
+        "discriminator_input": Field(
+            "str", "feature", "what q(z|s) reads: feature = f_beta (the paper; L_ce also trains f_beta), motion = "
+            "the onlooker's view of the walk (route offset, progress, speeds, nearest neighbour: MotionFeature)",
+            choices=("feature", "motion"),
+        ),
+        "critic_latent": Field("bool", False, "critic's own input also holds the one-hot z (V_aux can predict log q(z|s))"),
         "shared_actor": Field("bool", True, "one actor shared by the homogeneous humans; false: one per human"),
     },
     "crowd": {
@@ -215,9 +222,24 @@ SCHEMA: dict[str, Any] = {
     },
     "collector": {
         "kind": Field(
-            "str", "rollout", "rollout: env.rollout per iteration; collector: torchrl.collectors.Collector",
-            choices=("rollout", "collector"),
+            "str", "rollout",
+            "rollout: the in-process step loop; collector: one in-process torchrl.collectors.Collector; "
+            "multi_sync: torchrl's MultiSyncCollector, num_workers processes on this machine; ray: torchrl's "
+            "RayCollector, num_workers Ray actors (docs/scaling.md)",
+            choices=("rollout", "collector", "multi_sync", "ray"),
         ),
+        "num_workers": Field(
+            "int", 1, "worker processes / Ray actors of multi_sync and ray; each steps env.num_envs / num_workers "
+            "envs", minimum=1,
+        ),
+        "worker_threads": Field("int", 1, "torch intra-op threads of each multi_sync worker", minimum=1),
+        "ray": {
+            "address": Field("str", "", "Ray cluster to join (e.g. 'auto' or 'ray://host:10001'); empty: start a "
+                             "local cluster for this run"),
+            "num_cpus_per_worker": Field("float", 1.0, "CPUs Ray reserves for each collector actor", minimum=0.0),
+            "num_gpus_per_worker": Field("float", 0.0, "GPUs (fractions allowed) Ray reserves for each collector actor",
+                                         minimum=0.0),
+        },
         "rollout_steps": Field("int", 64, "env steps T per iteration (batch [num_envs, T])", minimum=1),
         "total_frames": Field("int", 4_000_000, "env frames (num_envs x steps) to train for", minimum=1),
     },
@@ -385,10 +407,81 @@ def _validate(user: Mapping[str, Any], schema_node: Mapping[str, Any], prefix: s
     return resolved
 
 
+def _check_device(value: str) -> None:
+    """``run.device`` must name a torch device present on this machine."""
+    try:
+        device = torch.device(value)
+    except (RuntimeError, TypeError):
+        raise RecipeError(f"run.device: {value!r} is not a torch device. Fix: set run.device to cpu, cuda or "
+                          "cuda:N.") from None
+    if device.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0:
+            raise RecipeError(f"run.device: {value!r}, but CUDA is not available on this machine. "
+                              "Fix: set run.device=cpu.")
+        if device.index is not None and device.index >= count:
+            raise RecipeError(f"run.device: {value!r}, but this machine has {count} CUDA device(s). "
+                              f"Fix: set run.device to cuda:0 ... cuda:{count - 1}.")
+    elif device.type == "mps" and not torch.backends.mps.is_available():
+        raise RecipeError(f"run.device: {value!r}, but MPS is not available on this machine. Fix: set run.device=cpu.")
+    elif device.type not in ("cpu", "cuda", "mps"):
+        raise RecipeError(f"run.device: {value!r}: training runs on cpu, cuda or mps. Fix: set run.device to one of them.")
+
+
+def _check_scan_model(env: Mapping[str, Any], model: Mapping[str, Any]) -> None:
+    """The crowd's scan encoder (``model.channels``, ``model.pool_bins``) must fit ``env.n_rays``."""
+    if len(model["channels"]) != 2:
+        raise RecipeError(f"model.channels: the scan encoder has two convolutions, so it takes two channel counts "
+                          f"[conv1, conv2], got {model['channels']}. Fix: e.g. model.channels=[32,32].")
+    n_rays, pool_bins = env["n_rays"], model["pool_bins"]
+    if pool_bins is not None and pool_bins > n_rays:
+        raise RecipeError(f"model.pool_bins: {pool_bins} bins cannot be min-pooled from env.n_rays={n_rays} rays. "
+                          f"Fix: set model.pool_bins <= {n_rays}, or null to feed the raw rays.")
+    width = pool_bins or n_rays
+    if width < 9:  # Conv1d(k5, s2) then Conv1d(k3, s2) need 9 inputs
+        key = "model.pool_bins" if pool_bins is not None else "env.n_rays"
+        raise RecipeError(f"{key}: the scan encoder needs at least 9 bins for its two convolutions, got {width}. "
+                          f"Fix: set {key} >= 9.")
+
+
+def _check_scenario(resolved: Mapping[str, Any]) -> None:
+    """``env.n_humans`` within the scenario's capacity and ``env.kwargs.radius`` within its clearance, so a run
+    fails here rather than after its directory is written."""
+    from torchrl_crowd import scenarios
+
+    env = resolved["env"]
+    kwargs = env["kwargs"]
+    options = kwargs.get("scenario_kwargs") or {}
+    if not isinstance(options, Mapping):
+        raise RecipeError(f"env.kwargs.scenario_kwargs: expected a mapping, got {options!r}. Fix: write it as key: value.")
+    try:
+        scenario = scenarios.get(env["scenario"], **options)
+    except (TypeError, ValueError) as err:
+        raise RecipeError(f"env.kwargs.scenario_kwargs: scenario {env['scenario']!r} rejected {dict(options)} ({err}). "
+                          "Fix: remove or correct the option.") from None
+    robot = resolved["run"]["learner"] == "robot"
+    try:
+        scenario.check_humans(env["n_humans"], robot)
+    except ValueError as err:
+        raise RecipeError(f"env.n_humans: {err}. Fix: lower env.n_humans or choose a larger env.scenario.") from None
+    radius = kwargs.get("radius")
+    if radius is not None:
+        if isinstance(radius, bool) or not isinstance(radius, (int, float)) or not math.isfinite(radius) or radius <= 0:
+            raise RecipeError(f"env.kwargs.radius: expected a positive number of metres, got {radius!r}.")
+        try:
+            scenario.check_radius(float(radius), env["n_humans"] + int(robot), robot)
+        except ValueError as err:
+            raise RecipeError(f"env.kwargs.radius: {err}") from None
+
+
 def _check_consistency(resolved: dict[str, Any]) -> None:
     """Rules that involve several keys."""
     lag, latent = resolved["lagrangian"], resolved["latent"]
     learner, crowd = resolved["run"]["learner"], resolved["crowd"]["name"]
+    _check_device(resolved["run"]["device"])
+    if learner == "humans":
+        _check_scan_model(resolved["env"], resolved["model"])
+    _check_scenario(resolved)
     if learner == "robot":
         if crowd is None:
             raise RecipeError(
@@ -443,6 +536,7 @@ def _check_consistency(resolved: dict[str, Any]) -> None:
         raise RecipeError(
             "lagrangian.lambda_init: larger than lagrangian.lambda_max. Fix: lower lambda_init or raise lambda_max."
         )
+    _check_collector(resolved)
     steps, chunk = resolved["collector"]["rollout_steps"], resolved["optim"]["sequence_length"]
     if chunk is not None and steps % chunk:
         raise RecipeError(
@@ -459,6 +553,30 @@ def _check_consistency(resolved: dict[str, Any]) -> None:
     # Fail now, not hours later, on a placeholder that names no key.
     _fill_placeholders(resolved["run"]["out_dir"], resolved, "run.out_dir")
     _fill_placeholders(resolved["lagrangian"]["stage1_checkpoint"], resolved, "lagrangian.stage1_checkpoint")
+
+
+def _check_collector(resolved: Mapping[str, Any]) -> None:
+    """``collector.num_workers`` splits ``env.num_envs`` evenly; ``collector.kind=ray`` has Ray installed."""
+    import importlib.util
+
+    cfg, num_envs = resolved["collector"], resolved["env"]["num_envs"]
+    workers = cfg["num_workers"]
+    if cfg["kind"] not in ("multi_sync", "ray"):
+        if workers != 1:
+            raise RecipeError(
+                f"collector.num_workers: {workers} workers need a multi-process collector, but collector.kind="
+                f"{cfg['kind']!r} collects in this process. Fix: set collector.kind=multi_sync (or ray), or "
+                f"collector.num_workers=1.")
+        return
+    if num_envs % workers:
+        raise RecipeError(
+            f"collector.num_workers: {workers} workers cannot share env.num_envs={num_envs} envs evenly. Fix: set "
+            f"env.num_envs to a multiple of {workers} (e.g. {num_envs + workers - num_envs % workers}) or "
+            f"collector.num_workers to a divisor of {num_envs}.")
+    if cfg["kind"] == "ray" and importlib.util.find_spec("ray") is None:
+        raise RecipeError(
+            "collector.kind: 'ray' needs Ray, which is not installed. Fix: pip install 'torchrl_crowd[distributed]' "
+            "-c constraints.txt, or set collector.kind=multi_sync (worker processes on this machine).")
 
 
 def _check_condition(latent: Mapping[str, Any]) -> None:
@@ -573,6 +691,9 @@ def load_recipe_dict(user: Mapping[str, Any], overrides: Sequence[str] = (), sou
     Raises:
         RecipeError: unknown key, wrong type, out-of-range value or inconsistent keys.
     """
+    if user is not None and not isinstance(user, Mapping):
+        raise RecipeError(f"{source}: expected a mapping of sections, got {type(user).__name__}. "
+                          "Fix: write it as 'section:' blocks of 'key: value' lines.")
     merged = copy.deepcopy(dict(user or {}))
     if isinstance(merged.get("crowd"), str):  # `crowd: sfm_c` is short for `crowd: {name: sfm_c}`
         merged["crowd"] = {"name": merged["crowd"]}
@@ -587,15 +708,25 @@ def load_recipe_dict(user: Mapping[str, Any], overrides: Sequence[str] = (), sou
 RECIPE_FOLDERS = ("crowd", "robot", "eval")
 
 
+#: the recipes an installed wheel carries (``recipes/`` copied by the build hook in setup.py)
+PACKAGED_RECIPES = Path(__file__).resolve().parent / "_recipes"
+
+
 def _recipe_roots() -> list[Path]:
+    """Folders searched for a bare recipe name: ``./recipes`` (a user's own copy wins), the source
+    checkout's ``recipes/``, then the copy inside the installed package."""
     roots = []
-    for base in (Path.cwd() / "recipes", Path(__file__).resolve().parent.parent / "recipes"):
+    for base in (Path.cwd() / "recipes", Path(__file__).resolve().parent.parent / "recipes", PACKAGED_RECIPES):
         roots += [base / folder for folder in RECIPE_FOLDERS]
     return roots
 
 
 def find_recipe(name_or_path: str | os.PathLike) -> Path:
     """Locate a recipe: a path to a YAML file, or a bare name looked up under ``recipes/{crowd,robot,eval}/``.
+
+    A bare name is looked up in ``./recipes``, then the source checkout's ``recipes/``, then the
+    recipes inside the installed package (:data:`PACKAGED_RECIPES`), so ``torchrl-crowd train
+    smoke`` works from an installed wheel in any directory.
 
     Raises:
         RecipeError: when no such file exists (the message lists the recipes found).
@@ -642,7 +773,15 @@ def _read_with_bases(file: Path, chain: tuple[Path, ...]) -> dict[str, Any]:
     if file.resolve() in chain:
         raise RecipeError(f"{file}: base: the recipes {[str(p) for p in chain]} include each other. Fix: break the cycle.")
     try:
-        user = yaml.safe_load(file.read_text()) or {}
+        text = file.read_text(encoding="utf-8")
+    except UnicodeDecodeError as err:
+        raise RecipeError(f"{file}: not a text (UTF-8) file ({err.reason} at byte {err.start}). Fix: give a YAML "
+                          "recipe file.") from None
+    except OSError as err:
+        raise RecipeError(f"{file}: cannot be read ({err.strerror or err}). Fix: check the path and its "
+                          "permissions.") from None
+    try:
+        user = yaml.safe_load(text) or {}
     except yaml.YAMLError as err:
         raise RecipeError(f"{file}: not valid YAML ({err}). Fix the file's syntax.") from None
     if not isinstance(user, Mapping):
@@ -718,6 +857,9 @@ def _set_dotted(tree: dict[str, Any], path: str, value: Any) -> None:
         child = node.get(part)
         if child is None:
             child = node[part] = {}
+        if not isinstance(child, dict):
+            raise RecipeError(f"{'.'.join(parts[:depth + 1])}: expected a mapping of keys, got {child!r} "
+                              f"({type(child).__name__}), so {path} cannot be set. Fix: write it as 'key: value' lines.")
         node = child
     leaf_parent = ".".join(parts[:-1])
     if not isinstance(schema_node, Mapping) or parts[-1] not in schema_node:
@@ -726,6 +868,29 @@ def _set_dotted(tree: dict[str, Any], path: str, value: Any) -> None:
     if not isinstance(schema_node[parts[-1]], Field):
         raise RecipeError(f"{path}: is a section, not a value. Fix: override one of its keys, e.g. {path}.KEY=VALUE.")
     node[parts[-1]] = value
+
+
+def check_out_dir(path: str | os.PathLike) -> Path:
+    """``path`` as a run directory that can be written, checked before anything is created in it.
+
+    Raises:
+        RecipeError: ``path`` (or one of its parents) is an existing file, or the nearest existing
+            directory is not writable (the message names it).
+    """
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise RecipeError(f"run.out_dir: {str(path)!r} is a file, not a directory. Fix: give --out (run.out_dir) a "
+                          "new directory, or the directory of a run to --resume.")
+    existing = path
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise RecipeError(f"run.out_dir: {str(path)!r} lies under {str(existing)!r}, which is a file. Fix: give --out "
+                          "(run.out_dir) a path under a directory.")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise RecipeError(f"run.out_dir: {str(existing)!r} is not writable, so {str(path)!r} cannot hold a run. Fix: "
+                          "give --out (run.out_dir) a directory you can write to.")
+    return path
 
 
 def resolve_stage1_checkpoint(recipe: Recipe) -> Path | None:
@@ -814,12 +979,17 @@ class CrowdNetworks(nn.Module):
                                      hidden=tuple(model["actor_hidden"]), group="humans", device=device,
                                      conditions={space.name: space.size for space in self.conditions})
         self.actor = self.actor_net.make_actor()
+        from torchrl_crowd.transforms.motion_feature import MOTION_FEATURES
+
         self.critic = CentralCritic(feature_dim=model["hidden_size"], n_agents=n_humans,
                                     hidden=tuple(model["critic_hidden"]),
-                                    centralised=model["centralised_critic"], group="humans", device=device)
+                                    centralised=model["centralised_critic"], group="humans", device=device,
+                                    condition_dim=n_codes if model.get("critic_latent", False) else 0)
+        disc_input = model.get("discriminator_input", "feature")
         self.discriminator = (
-            Discriminator(feature_dim=model["hidden_size"], n_codes=n_codes,
-                          hidden=tuple(model["discriminator_hidden"]), group="humans", device=device)
+            Discriminator(feature_dim=len(MOTION_FEATURES) if disc_input == "motion" else model["hidden_size"],
+                          n_codes=n_codes, hidden=tuple(model["discriminator_hidden"]), group="humans",
+                          device=device, input=disc_input)
             if n_codes else None
         )
         self.policy = TensorDictSequential(self.encoder, self.actor)
@@ -883,7 +1053,7 @@ def build_env(recipe: Recipe, networks=None, *, num_envs: int | None = None, see
     from torchrl.envs import InitTracker, TransformedEnv
 
     from torchrl_crowd.envs import CrowdEnv
-    from torchrl_crowd.transforms import Condition, LatentCode, PreferredSpeedReward, ScanStack
+    from torchrl_crowd.transforms import Condition, LatentCode, MotionFeature, PreferredSpeedReward, ScanStack
 
     env_cfg = recipe.to_dict()["env"]
     seed = recipe.run.seed if seed is None else seed
@@ -918,6 +1088,8 @@ def build_env(recipe: Recipe, networks=None, *, num_envs: int | None = None, see
         env.append_transform(Condition(space, group="humans", generator=latent_generator))
     if recipe.latent.kind == "p_rl":
         env.append_transform(PreferredSpeedReward(recipe.latent.speed_weight, recipe.latent.free_distance, group="humans"))
+    if n_codes and recipe.model.discriminator_input == "motion":
+        env.append_transform(MotionFeature(group="humans"))
     if recipe.model.n_stack > 1:
         env.append_transform(ScanStack(recipe.model.n_stack, group="humans"))
     if networks is not None:

@@ -25,12 +25,10 @@ uninterrupted run.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
 import signal
-import sys
 import threading
 import time
 from collections import deque
@@ -52,13 +50,12 @@ from torchrl_crowd.recipes import (
     RecipeError,
     build_env,
     build_networks,
-    load_recipe,
     load_recipe_dict,
     resolve_stage1_checkpoint,
 )
 from torchrl_crowd.transforms import DiscriminatorReward
 
-__all__ = ["main", "train", "collect", "episode_statistics", "episode_start_steps", "StageOneCritic", "Learner",
+__all__ = ["train", "collect", "episode_statistics", "episode_start_steps", "StageOneCritic", "Learner",
            "LEARNERS", "build_crowd_learner", "build_robot_learner", "collect_phase", "reward_phase",
            "advantage_phase", "constraint_phase", "update_phase", "iteration_metrics", "checkpoint_state",
            "StopSignals", "RunLock"]
@@ -495,17 +492,43 @@ def constraint_phase(learner: Learner, state: LoopState, batch: TensorDictBase, 
 
 
 def update_phase(learner: Learner, state: LoopState, batch: TensorDictBase, recipe: Recipe) -> dict[str, float]:
-    """One policy and critic update: HAPPO (CTDE; PPO for one agent) or independent PPO (no-CTDE ablation)."""
+    """One policy and critic update: HAPPO (CTDE; PPO for one agent) or independent PPO (no-CTDE ablation).
+
+    Raises:
+        TrainingDiverged: a loss term, a gradient or, after the update, a network parameter is NaN or
+            infinite; the message names the term and the iteration. It is raised before the
+            iteration's checkpoint, so no checkpoint ever holds non-finite weights.
+    """
+    from torchrl_crowd.objectives import TrainingDiverged
+
     optim = recipe.optim
-    with record_function("train.update"):
-        if recipe.loss.algorithm == "happo":
-            return learner.loss.update(batch, learner.actor_optimizer, learner.critic_optimizer,
-                                       ppo_epochs=optim.ppo_epochs, num_minibatches=optim.num_minibatches,
-                                       generator=state.update_generator)
-        sequences = chunk_sequences(batch, optim.sequence_length)  # as HAPPOLoss(chunk_length=...)
-        return independent_ppo_update(learner.loss, sequences, learner.actor_optimizer, learner.critic_optimizer,
-                                      optim.ppo_epochs, optim.num_minibatches, state.update_generator,
-                                      optim.max_grad_norm)
+    iteration = state.iteration + 1
+    fix = ("Fix: lower optim.actor_lr / optim.critic_lr / optim.discriminator_lr (or optim.max_grad_norm) and "
+           "resume from the last checkpoint with --resume, or start again.")
+    try:
+        with record_function("train.update"):
+            if recipe.loss.algorithm == "happo":
+                stats = learner.loss.update(batch, learner.actor_optimizer, learner.critic_optimizer,
+                                            ppo_epochs=optim.ppo_epochs, num_minibatches=optim.num_minibatches,
+                                            generator=state.update_generator)
+            else:
+                sequences = chunk_sequences(batch, optim.sequence_length)  # as HAPPOLoss(chunk_length=...)
+                stats = independent_ppo_update(learner.loss, sequences, learner.actor_optimizer,
+                                               learner.critic_optimizer, optim.ppo_epochs, optim.num_minibatches,
+                                               state.update_generator, optim.max_grad_norm)
+    except TrainingDiverged as err:
+        raise TrainingDiverged(f"training diverged at iteration {iteration}: {err}. {fix}") from None
+    bad = [f"{k}={v:g}" for k, v in stats.items()
+           if (k.startswith("loss_") or k.startswith("grad_norm_")) and not math.isfinite(v)]
+    if bad:
+        raise TrainingDiverged(f"training diverged at iteration {iteration}: {', '.join(bad)}. {fix}")
+    named = list(learner.networks.named_parameters())
+    finite = torch.stack([torch.isfinite(param).all() for _, param in named]) if named else None
+    if finite is not None and not bool(finite.all()):  # one device sync per iteration
+        name = named[int((~finite).nonzero()[0])][0]
+        raise TrainingDiverged(f"training diverged at iteration {iteration}: parameter {name} holds NaN or inf "
+                               f"after the update. {fix}")
+    return stats
 
 
 def iteration_metrics(learner: Learner, state: LoopState, batch: TensorDictBase, stats: dict[str, float],
@@ -737,7 +760,13 @@ def train(recipe: Recipe, out_dir: str | Path, resume: bool = False,
             another live run writing into ``out_dir``.
         CheckpointError: ``resume`` without a checkpoint.
     """
-    out_dir = Path(out_dir)
+    from torchrl_crowd.recipes import check_out_dir
+
+    out_dir = check_out_dir(out_dir)  # a file, or an unwritable parent, is refused before anything is written
+    checkpoints = out_dir / "checkpoints"
+    if resume and not ((checkpoints / "last.pt").is_file() or any(checkpoints.glob("iter_*.pt"))):
+        raise CheckpointError(f"--resume: no checkpoint at {checkpoints / 'last.pt'}. Fix: drop --resume to start "
+                              f"a new run, or give --out the directory of the run to continue.")
     with RunLock(out_dir), StopSignals(echo) as stop:
         return _train(recipe, out_dir, resume, echo, on_iteration, stop)
 
@@ -824,12 +853,13 @@ def _open_run_directory(recipe: Recipe, out_dir: Path, checkpointer: Checkpointe
     """Check the run directory (new, or a compatible run to resume); write ``recipe.yaml``; the saved state or None."""
     saved = None
     if resume:
-        if not checkpointer.last_path.is_file():
+        if not checkpointer.last_path.is_file() and not checkpointer.numbered():
             raise CheckpointError(f"--resume: no checkpoint at {checkpointer.last_path}. Fix: drop --resume to start "
                                   f"a new run, or give --out the directory of the run to continue.")
-        saved = Checkpointer.load(checkpointer.last_path, map_location=recipe.run.device)
+        # the newest checkpoint that loads: a damaged last.pt falls back to iter_*.pt (with a warning)
+        _, saved = checkpointer.load_latest(map_location=recipe.run.device)
         _check_resume_compatible(Recipe(saved["recipe"]), recipe)
-    elif checkpointer.last_path.is_file():
+    elif checkpointer.last_path.is_file() or checkpointer.numbered():
         raise RecipeError(f"run.out_dir: {out_dir} already holds a run. Fix: pass --resume to continue it, or "
                           f"--out NEW_DIR / run.out_dir=NEW_DIR for a new one.")
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -891,15 +921,31 @@ def _json_safe(value):
     return value
 
 
+def progress_total(recipe: Recipe, frames_per_batch: int) -> int:
+    """Frames a run of ``recipe`` collects unless ``run.target_success`` stops it earlier.
+
+    Whole batches of ``frames_per_batch`` (= ``env.num_envs * collector.rollout_steps``) until
+    ``collector.total_frames`` is reached or ``run.max_iterations`` batches have run, whichever
+    comes first.
+    """
+    iterations = math.ceil(recipe.collector.total_frames / frames_per_batch)
+    if recipe.run.max_iterations is not None:
+        iterations = min(iterations, recipe.run.max_iterations)
+    return iterations * frames_per_batch
+
+
 def _progress_bar(recipe: Recipe, frames: int, frames_per_batch: int):
-    """A tqdm bar over the frames of whichever budget stops the run first (frames or iterations)."""
+    """A tqdm bar over the frames of whichever budget stops the run first (frames or iterations).
+
+    The run stops before the first iteration at which ``frames >= collector.total_frames`` or
+    ``iteration >= run.max_iterations`` (:func:`_stop_reason`), so it runs whole batches: the bar's
+    total is ``min(ceil(total_frames / frames_per_batch), max_iterations) * frames_per_batch``.
+    """
     if not recipe.logging.progress_bar:
         return None
     from tqdm import tqdm
 
-    total = recipe.collector.total_frames
-    if recipe.run.max_iterations is not None:
-        total = min(total, recipe.run.max_iterations * frames_per_batch)
+    total = progress_total(recipe, frames_per_batch)
     return tqdm(total=total, initial=frames, unit="frame", unit_scale=True,
                 desc=recipe.run.name, dynamic_ncols=True)
 
@@ -956,31 +1002,10 @@ def tune_malloc() -> bool:
 
 
 # ----------------------------------------------------------------------------- command line
-def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="torchrl-crowd train",
-        description="Train a crowd model from a YAML recipe (see docs/recipes.md).",
-    )
-    parser.add_argument("recipe", help="a YAML recipe file or a name under recipes/crowd/ (e.g. smoke, proposed_3c)")
-    parser.add_argument("overrides", nargs="*", help="key=value overrides with dotted keys, e.g. env.n_humans=10")
-    parser.add_argument("--out", help="run directory (default: the recipe's run.out_dir)")
-    parser.add_argument("--resume", action="store_true", help="continue the run in the run directory exactly")
-    return parser
+def __getattr__(name: str):
+    # the command line is torchrl_crowd._cli.train (library modules hold no argparse); the old name still imports
+    if name == "main":
+        from torchrl_crowd._cli.train import main
 
-
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``torchrl-crowd train``; returns the exit status (2 for a bad recipe or run directory)."""
-    args = _parser().parse_intermixed_args(sys.argv[1:] if argv is None else argv)
-    tune_malloc()
-    try:
-        recipe = load_recipe(args.recipe, args.overrides)
-        out_dir = Path(args.out) if args.out else recipe.out_dir
-        summary = train(recipe, out_dir, resume=args.resume)
-    except (RecipeError, CheckpointError, LoggerError) as err:
-        print(f"torchrl-crowd train: {err}", file=sys.stderr)
-        return 2
-    return int(summary.get("exit_status", 0))  # 130 / 143 after SIGINT / SIGTERM: the run is saved and resumable
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+        return main
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

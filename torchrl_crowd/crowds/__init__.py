@@ -4,6 +4,7 @@ from torchrl_crowd.crowds.constant_velocity import ConstantVelocity
 from torchrl_crowd.crowds.orca import ORCA
 from torchrl_crowd.crowds.pt_orca import PTORCA
 from torchrl_crowd.crowds.social_force import SocialForce, sfm_a, sfm_c
+from torchrl_crowd.crowds.spdiff import SPDiff
 
 _BUILDERS = {"sfm_a": sfm_a, "sfm_c": sfm_c, "orca": ORCA, "pt_orca": PTORCA, "constant_velocity": ConstantVelocity}
 #: names :func:`get` builds

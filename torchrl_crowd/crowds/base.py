@@ -18,6 +18,12 @@ world-frame velocity into the env's normalised action:
   and turning in place for errors beyond 90°) instead of walking off sideways.
 * **holonomic** humans take ``v_des / v_pref`` directly.
 
+Every model checks the env it drives on each step, from what ``CrowdEnv`` publishes in
+``"world"`` (``("world", "holonomic")``, ``("world", "max_range")``, ``("world", "fov_deg")``):
+a model built for the wrong kinematics, or a learned crowd trained with another ray count, range
+or field of view, raises :class:`EnvMismatchError` naming both values instead of moving the
+humans wrongly.
+
 Stateful models (a recurrent state, a latent code ``z`` per human and episode) declare the keys
 they carry between steps in :attr:`CrowdModel.state_keys` and implement :meth:`CrowdModel.reset`.
 :class:`~torchrl_crowd.transforms.CrowdDriver` keeps those keys between steps and calls ``reset``
@@ -54,6 +60,10 @@ WORLD_KEYS = (
 )
 
 KINEMATICS = ("unicycle", "holonomic")
+
+
+class EnvMismatchError(ValueError):
+    """A crowd model does not fit the env it drives (kinematics, scans, groups); the message names both values."""
 
 # Below this speed (m/s) a desired velocity has no meaningful direction: the human stands still
 # and keeps its heading rather than spinning towards numerical noise.
@@ -313,6 +323,41 @@ class CrowdModel(TensorDictModuleBase):
             world.get("dt"),
         )
 
+    # -- checks against the env ---------------------------------------------------------------
+    def check_world(self, world: TensorDictBase | None, n_humans: int | None = None) -> None:
+        """Refuses an env this model cannot drive: no ``"world"``, no humans, other kinematics.
+
+        Args:
+            world: the ``"world"`` sub-TensorDict (``None`` when the input has none).
+            n_humans: ``H`` (default: counted from ``world``).
+
+        Raises:
+            KeyError: no ``"world"`` entries (the input is not a ``CrowdEnv`` TensorDict).
+            EnvMismatchError: the env has no humans, or its ``human_kinematics`` differs from the model's.
+        """
+        name = type(self).__name__
+        if world is None:
+            raise KeyError(
+                f"{name} reads the ('world', ...) state of CrowdEnv ({[k[1] for k in WORLD_KEYS]}), but the "
+                f"TensorDict has no 'world' entry. Fix: pass the env's own TensorDicts (env.rollout(T, policy="
+                f"model)), or build one with torchrl_crowd.crowds.base.world_tensordict."
+            )
+        n_humans = self.count_humans(world) if n_humans is None else n_humans
+        if n_humans < 1:
+            raise EnvMismatchError(f"{name} moves the humans, but this env has none (n_humans=0). Fix: build the "
+                                   f"env with n_humans >= 1, or drive the robot alone without a crowd model.")
+        holonomic = world.get("holonomic", None)
+        if holonomic is None:  # a hand-built world that does not state the kinematics
+            return
+        env_holonomic = holonomic[..., :n_humans]
+        if bool((env_holonomic != (self.kinematics == "holonomic")).any()):
+            env_kinematics = "holonomic" if bool(env_holonomic.any()) else "unicycle"
+            raise EnvMismatchError(
+                f"{name}(kinematics={self.kinematics!r}) on an env with human_kinematics={env_kinematics!r}: its "
+                f"actions would be read as the wrong commands. Fix: build the model with kinematics="
+                f"{env_kinematics!r}, or the env with human_kinematics={self.kinematics!r}."
+            )
+
     # -- the policy -----------------------------------------------------------------------
     @staticmethod
     def count_humans(world: TensorDictBase) -> int:
@@ -330,8 +375,9 @@ class CrowdModel(TensorDictModuleBase):
         Returns:
             The same tensordict with ``("humans", "action")`` set.
         """
-        world = tensordict.get("world")
-        n_humans = self.count_humans(world)
+        world = tensordict.get("world", None)
+        n_humans = None if world is None else self.count_humans(world)
+        self.check_world(world, n_humans)
         velocity = self.desired_velocity(world, n_humans)
         if velocity.shape[-2:] != (n_humans, 2):
             raise RuntimeError(
@@ -359,6 +405,7 @@ def world_tensordict(
     is_robot: torch.Tensor | None = None,
     dt: float = 0.1,
     time: float = 0.0,
+    kinematics: str | None = None,
 ) -> TensorDictBase:
     """Builds a ``[B]`` TensorDict with the ``"world"`` entries of ``CrowdEnv`` from plain tensors.
 
@@ -373,6 +420,9 @@ def world_tensordict(
         walls: ``[B, W, 2, 2]`` segments (default none).
         active, done, is_robot: ``[B, A]`` bool (defaults: all active, none done, no robot).
         dt: step (s). time: time since reset (s).
+        kinematics: the humans' kinematics (``"unicycle"`` / ``"holonomic"``) written to
+            ``("world", "holonomic")`` as the env does, so models check theirs against it;
+            ``None`` leaves the entry out (no check).
 
     Returns:
         TensorDict with the ``("world", …)`` keys of ``docs/tensordict.md``.
@@ -414,6 +464,8 @@ def world_tensordict(
         "time": torch.full((batch, 1), float(time), device=device),
         "dt": torch.full((batch, 1), float(dt), device=device),
     }
+    if kinematics is not None:
+        world["holonomic"] = flags(None, check_kinematics(kinematics) == "holonomic") & ~world["is_robot"]
     return TensorDict({"world": TensorDict(world, batch_size=(batch,))}, batch_size=(batch,), device=device)
 
 

@@ -31,7 +31,7 @@ from typing import Any, Mapping
 import torch
 from tensordict import TensorDict, TensorDictBase
 
-from torchrl_crowd.crowds.base import CrowdModel
+from torchrl_crowd.crowds.base import CrowdModel, EnvMismatchError
 
 __all__ = ["LearnedCrowd"]
 
@@ -52,7 +52,8 @@ class LearnedCrowd(CrowdModel):
             human that code; a ``LongTensor [H]`` one code per human.
         sample: sample actions from the policy distribution (``True``, as in training) or take
             its deterministic mode (``False``).
-        seed: seed of the z and condition draws (``None``: from the global RNG).
+        seed: seed of the z and condition draws and of the sampled actions' noise, so a seeded
+            rollout repeats exactly (``None``: all from the global RNG).
         skip_finished: run the networks only for the humans still walking (active and not done); the
             others get a zero action anyway and keep their last GRU state. ``False`` runs them on every
             row. Either way the walking humans get the same actions: a sampled action's noise is drawn
@@ -65,8 +66,11 @@ class LearnedCrowd(CrowdModel):
             env's scale (saturated at the env's ``v_pref``).
 
     Raises:
-        ValueError: z out of ``[0, N)``, z given to a policy trained without latent codes, or a condition the
-            policy does not read, of the wrong length, NaN or outside its training range (the message names it).
+        ValueError: z out of ``[0, N)`` or not integer, z given to a policy trained without latent codes, or a
+            condition the policy does not read, of the wrong length, NaN or outside its training range (the
+            message names it).
+        EnvMismatchError: on a step, the env differs from the one the policy was trained in: human kinematics,
+            ray count, scan range or human field of view (the message names both values).
     """
 
     state_keys = (
@@ -101,9 +105,11 @@ class LearnedCrowd(CrowdModel):
             raise ValueError(f"LearnedCrowd: condition {unknown[0]!r} is not an input of this policy; it reads {known}.")
         self.fixed_condition = {name: self.spaces[name].check(value).to(self.device) for name, value in condition.items()}
         self.fixed_z = self._check_z(z)
-        self.generator = None
+        # z / condition draws and the sampled actions' noise: two streams, so fixing z leaves the noise as it was
+        self.generator = self.noise_generator = None
         if seed is not None:
             self.generator = torch.Generator(device=self.device).manual_seed(int(seed))
+            self.noise_generator = torch.Generator(device=self.device).manual_seed(int(seed))
         self.state_keys = type(self).state_keys + tuple((_H, "crowd_condition", name) for name in self.spaces)
         if self.n_stack == 1:  # no stack to keep
             self.state_keys = tuple(k for k in self.state_keys if k[1] != "crowd_scan_stack")
@@ -116,6 +122,12 @@ class LearnedCrowd(CrowdModel):
             return None
         if self.n_codes == 0:
             raise ValueError("LearnedCrowd: this policy was trained without latent codes (latent.n_codes=0); pass z=None.")
+        integral = (isinstance(z, int) and not isinstance(z, bool)) or (
+            isinstance(z, torch.Tensor) and not z.is_floating_point() and z.dtype != torch.bool) or (
+            isinstance(z, (list, tuple)) and all(isinstance(v, int) and not isinstance(v, bool) for v in z))
+        if not integral:
+            raise ValueError(f"LearnedCrowd: z must be an int or a 1-D tensor of codes in [0, {self.n_codes - 1}], "
+                             f"got {z!r} ({type(z).__name__}).")
         code = torch.as_tensor(z, dtype=torch.long, device=self.device)
         if code.ndim > 1 or bool((code < 0).any()) or bool((code >= self.n_codes).any()):
             raise ValueError(f"LearnedCrowd: z must be an int or a 1-D tensor of codes in [0, {self.n_codes - 1}], got {z!r}.")
@@ -146,6 +158,14 @@ class LearnedCrowd(CrowdModel):
         from torchrl_crowd.recipes import build_networks, load_recipe_dict
 
         path = cls._find(name_or_path)
+        try:
+            device = torch.device(device)
+        except (RuntimeError, TypeError) as err:
+            raise ValueError(f"LearnedCrowd.load: device={device!r} is not a torch device ({err}). "
+                             "Fix: use 'cpu', 'cuda' or 'cuda:N'.") from None
+        if device.type == "cuda" and not torch.cuda.is_available():
+            raise ValueError(f"LearnedCrowd.load: device={str(device)!r}, but CUDA is not available on this "
+                             "machine. Fix: use device='cpu'.")
         state = Checkpointer.load(path, map_location=device)
         if "recipe" not in state or "model" not in state:
             raise ValueError(f"LearnedCrowd.load: {path} is not a training checkpoint (no recipe / model).")
@@ -171,6 +191,48 @@ class LearnedCrowd(CrowdModel):
             f"pass its run directory."
         )
 
+    # ------------------------------------------------------------------ checks against the env
+    def check_env(self, tensordict: TensorDictBase) -> None:
+        """Refuses an env the policy was not trained for, naming both values.
+
+        Checks, from the env's TensorDict: the humans' scans exist with the trained ray count
+        ``[B, H, n_rays]``; the scan range ``("world", "max_range")`` and the humans' field of view
+        ``("world", "fov_deg")`` equal the training recipe's; the kinematics (:meth:`check_world`).
+
+        Raises:
+            KeyError: no scans or no ``"world"`` entries.
+            EnvMismatchError: any of the values differs.
+        """
+        scan = tensordict.get((_H, "observation", "scan"), None)
+        if scan is None:
+            raise KeyError(
+                "LearnedCrowd needs the humans' scans ('humans', 'observation', 'scan'): build the env with "
+                "CrowdEnv(..., scans=True) and the n_rays the policy was trained with "
+                f"({self.n_rays})."
+            )
+        if scan.shape[-1] != self.n_rays:
+            raise EnvMismatchError(
+                f"LearnedCrowd was trained with env.n_rays={self.n_rays}, this env casts {scan.shape[-1]} rays per "
+                f"scan. Fix: build the env with n_rays={self.n_rays}, or use a crowd trained at n_rays={scan.shape[-1]}."
+            )
+        world = tensordict.get("world", None)
+        H = scan.shape[-2]
+        self.check_world(world, H)
+        trained = self.recipe["env"]
+        settings = (("max_range", float(trained["max_range"]), world.get("max_range", None)),
+                    ("human_fov_deg", float(trained.get("kwargs", {}).get("human_fov_deg", 110.0)),
+                     None if world.get("fov_deg", None) is None else world.get("fov_deg")[..., :H]))
+        for key, crowd_value, env_values in settings:
+            if env_values is None:  # a hand-built world without the entry
+                continue
+            if bool((env_values != crowd_value).any()):
+                env_value = float(env_values[env_values != crowd_value][0])
+                raise EnvMismatchError(
+                    f"LearnedCrowd was trained with {key}={crowd_value:g}, this env has {key}={env_value:g}: its "
+                    f"scans would mean other distances or directions. Fix: build the env with {key}={crowd_value:g}, "
+                    f"or use a crowd trained at {key}={env_value:g}."
+                )
+
     # ------------------------------------------------------------------ episode state
     def _draw_z(self, shape: torch.Size) -> torch.Tensor:
         if self.fixed_z is not None:
@@ -192,13 +254,8 @@ class LearnedCrowd(CrowdModel):
 
     def reset(self, tensordict: TensorDictBase, reset_mask: torch.Tensor) -> TensorDictBase:
         """Fresh GRU state, z, scan stack and step counter for the envs where ``reset_mask`` ``[B]`` is true."""
-        scan = tensordict.get((_H, "observation", "scan"), None)
-        if scan is None:
-            raise KeyError(
-                "LearnedCrowd needs the humans' scans ('humans', 'observation', 'scan'): build the env with "
-                "CrowdEnv(..., scans=True) and the n_rays the policy was trained with "
-                f"({self.n_rays})."
-            )
+        self.check_env(tensordict)
+        scan = tensordict.get((_H, "observation", "scan"))
         B, H = scan.shape[:2]
         fresh = {
             (_H, "crowd_hidden"): torch.zeros(B, H, 1, self.hidden_size, device=scan.device),
@@ -229,6 +286,8 @@ class LearnedCrowd(CrowdModel):
         """
         if (_H, "crowd_steps") not in tensordict.keys(include_nested=True):
             self.reset(tensordict, torch.ones(tensordict.batch_size[0], dtype=torch.bool, device=self.device))
+        else:
+            self.check_env(tensordict)
         world = tensordict.get("world")
         # Used directly as a rollout policy nobody calls reset(): an env whose clock restarted after
         # this model has acted in it began a new episode.
@@ -264,7 +323,8 @@ class LearnedCrowd(CrowdModel):
         hidden = tensordict.get((_H, "crowd_hidden"))
         # The noise of a [B, H] TorchRL sample, drawn whichever rows run: skipping finished humans
         # leaves the walking ones with the same draws (and the same actions) as running every row.
-        noise = torch.randn(B, H, self.action_dim, device=scan.device) if self.sample else None
+        noise = (torch.randn(B, H, self.action_dim, device=scan.device, generator=self.noise_generator)
+                 if self.sample else None)
         if not self.skip_finished or bool(moving.all()):
             action, hidden = self._act(inputs, conditions, hidden, noise)
         elif not bool(moving.any()):

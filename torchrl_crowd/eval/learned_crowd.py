@@ -171,19 +171,27 @@ def _make_env(crowd, scenario, n_humans, num_envs: int, seed: int, device, env_o
 
 
 class _Seeded:
-    """Fork the global RNG (the policy samples from it) and seed it: results depend on ``seed`` only."""
+    """Fork the global RNG and the crowd's action-noise generator (``LearnedCrowd(seed=...)`` samples
+    from it, else the policy samples from the global one) and seed both: results depend on ``seed`` only."""
 
-    def __init__(self, seed: int, device):
+    def __init__(self, seed: int, device, crowd=None):
         device = torch.device(device)
         cuda = [device.index if device.index is not None else torch.cuda.current_device()] if device.type == "cuda" else []
         self.fork = torch.random.fork_rng(devices=cuda)
         self.seed = seed
+        self.generator = getattr(crowd, "noise_generator", None)
+        self.saved = None
 
     def __enter__(self):
         self.fork.__enter__()
         torch.manual_seed(self.seed)
+        if self.generator is not None:
+            self.saved = self.generator.get_state()
+            self.generator.manual_seed(self.seed)
 
     def __exit__(self, *exc):
+        if self.generator is not None:
+            self.generator.set_state(self.saved)
         return self.fork.__exit__(*exc)
 
 
@@ -224,7 +232,7 @@ def crowd_success(crowd, scenario=None, n_humans: int | None = None, episodes: i
     """
     _check_count("episodes", episodes, 1)
     start = time.perf_counter()
-    with _Seeded(seed, device):
+    with _Seeded(seed, device, crowd):
         env = _make_env(crowd, scenario, n_humans, episodes, seed, device, env_overrides)
         codes = _codes(crowd, z, episodes, env.n_humans, torch.Generator().manual_seed(seed), device)
         run = _run_episodes(crowd, env, codes)
@@ -365,7 +373,7 @@ def latent_identifiability(crowd, scenario=None, n_humans: int | None = None, ep
         raise ValueError(f"train_fraction must be in (0, 1), got {train_fraction!r}.")
     start = time.perf_counter()
     generator = torch.Generator().manual_seed(seed)
-    with _Seeded(seed, device):
+    with _Seeded(seed, device, crowd):
         env = _make_env(crowd, scenario, n_humans, episodes, seed, device, env_overrides)
         codes = _codes(crowd, None, episodes, env.n_humans, generator, device)
         run = _run_episodes(crowd, env, codes, keep_features=True)
@@ -640,7 +648,7 @@ def head_on_diversity(crowd, z_values: Sequence[int] | None = None, samples: int
     starts = torch.tensor([[-half_distance, 0.0], [half_distance, 0.0]]).expand(E, 2, 2)
     scenario = Replay(starts=starts, goals=starts.flip(1), headings=torch.tensor([0.0, math.pi]).expand(E, 2),
                       v_pref=v_pref, radii=torch.full((E, 2), radius))
-    with _Seeded(seed, device):
+    with _Seeded(seed, device, crowd):
         env = CrowdEnv(scenario, num_envs=E, n_humans=2, robot=False, device=device, seed=seed,
                        learning_groups=("humans",), **options)
         run = _run_episodes(crowd, env, None, fixed=fixed)

@@ -7,7 +7,9 @@ collector state, networks, optimizers, PI-Lagrangian, iteration counters).
 
 Files: ``DIR/iter_000010.pt`` (the last ``keep`` are kept) and ``DIR/last.pt`` (always the newest).
 Writes go to a temporary file first and are renamed, so an interrupted save never leaves a
-truncated ``last.pt``.
+truncated ``last.pt``. :meth:`Checkpointer.load_latest` resumes from the newest checkpoint that
+loads: a damaged ``last.pt`` falls back to the newest readable ``iter_*.pt`` (with a warning naming
+the file), and an ``iter_N.pt`` written just before a crash that left ``last.pt`` older is used.
 
 Example:
     >>> import tempfile, torch
@@ -23,8 +25,9 @@ from __future__ import annotations
 import os
 import random
 import re
+import warnings
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import torch
 
@@ -115,10 +118,13 @@ class Checkpointer:
         """
         numbered = self._write(state, iteration, self.directory / f"iter_{iteration:06d}.pt")
         tmp_last = self.directory / f".tmp_last_{os.getpid()}.pt"
-        # A copy rather than a link: a run directory copied elsewhere stays complete.
-        with open(numbered, "rb") as src, open(tmp_last, "wb") as dst:
-            dst.write(src.read())
-        _durable_replace(tmp_last, self.last_path)
+        try:
+            # A copy rather than a link: a run directory copied elsewhere stays complete.
+            with open(numbered, "rb") as src, open(tmp_last, "wb") as dst:
+                dst.write(src.read())
+            _durable_replace(tmp_last, self.last_path)
+        finally:  # a failed copy (a full disk) leaves no partial file behind
+            tmp_last.unlink(missing_ok=True)
         for old in self.numbered()[:-self.keep]:
             old.unlink()
         return self.last_path
@@ -140,8 +146,11 @@ class Checkpointer:
         payload["iteration"] = iteration
         payload["rng"] = capture_rng_state()
         tmp = target.with_name(f".tmp_{target.name}_{os.getpid()}")
-        torch.save(payload, tmp)
-        _durable_replace(tmp, target)
+        try:
+            torch.save(payload, tmp)
+            _durable_replace(tmp, target)
+        finally:  # after a failed write (a full disk) no partial file is left to fill it further
+            tmp.unlink(missing_ok=True)
         return target
 
     def remove_orphans(self) -> list[Path]:
@@ -153,6 +162,53 @@ class Checkpointer:
         for path in orphans:
             path.unlink(missing_ok=True)
         return orphans
+
+    def load_latest(self, map_location: str | torch.device = "cpu",
+                    warn: Callable[[str], None] | None = None) -> tuple[Path, dict]:
+        """The newest checkpoint of the directory that loads, as ``(path, state)``.
+
+        Candidates are ``last.pt`` and every ``iter_*.pt``, newest iteration first: a numbered file
+        newer than ``last.pt`` (a crash between writing it and copying it to ``last.pt``) wins, and
+        an unreadable file is skipped with a warning naming it and why.
+
+        Args:
+            map_location: device the tensors are loaded to.
+            warn: where the warnings go (default :func:`warnings.warn`, ``RuntimeWarning``).
+
+        Raises:
+            CheckpointError: no checkpoint in the directory, or none of them loads (the message
+                lists every file tried and why it failed).
+        """
+        warn = warn or (lambda message: warnings.warn(message, RuntimeWarning, stacklevel=3))
+        failures: list[str] = []
+        last = None
+        if self.last_path.is_file():
+            try:
+                last = self.load(self.last_path, map_location=map_location)
+            except CheckpointError as err:
+                failures.append(str(err))
+                warn(f"{err} Falling back to the newest readable iter_*.pt in {self.directory}.")
+        numbered = self.numbered()
+        for path in reversed(numbered):
+            number = int(_ITER_FILE.search(path.name).group(1))
+            if last is not None and number <= last["iteration"]:
+                break  # last.pt is at least as new
+            try:
+                state = self.load(path, map_location=map_location)
+            except CheckpointError as err:
+                failures.append(str(err))
+                warn(f"{err} Trying an older checkpoint.")
+                continue
+            if last is not None:
+                warn(f"{path} (iteration {state['iteration']}) is newer than {self.last_path} (iteration "
+                     f"{last['iteration']}): resuming from it.")
+            return path, state
+        if last is not None:
+            return self.last_path, last
+        if not failures:
+            raise CheckpointError(f"{self.directory}: no checkpoint (no last.pt, no iter_*.pt).")
+        raise CheckpointError(f"{self.directory}: no checkpoint loads: " + " | ".join(failures)
+                              + " Fix: start a new run with --out NEW_DIR.")
 
     def numbered(self) -> list[Path]:
         """Numbered checkpoints, oldest first."""

@@ -36,8 +36,10 @@ class ScanEncoder(nn.Module):
 
     Shapes:
         ``forward(scan)``: ``scan`` is ``[..., n_rays]`` when ``n_stack == 1`` and
-        ``[..., n_stack, n_rays]`` otherwise (metres), or the same with ``pool_bins`` instead of
-        ``n_rays`` when already pooled by :meth:`pool`; returns ``[..., out_dim]``.
+        ``[..., n_stack, n_rays]`` otherwise (metres); returns ``[..., out_dim]``.
+        ``forward(scan, pooled=True)`` takes the output of :meth:`pool` instead (``pool_bins`` in
+        place of ``n_rays``). Pooled input is only ever accepted when the caller says so: a raw
+        scan that happens to have ``pool_bins`` rays is refused, never mistaken for pooled bins.
 
     Examples:
         >>> enc = ScanEncoder(n_rays=720, pool_bins=80, out_dim=256)
@@ -87,28 +89,38 @@ class ScanEncoder(nn.Module):
         self.conv2 = nn.Conv1d(channels[0], channels[1], kernel_size=3, stride=2, device=device)
         self.fc = nn.Linear(channels[1] * after_conv2, self.out_dim, device=device)
 
-    def _check(self, scan: torch.Tensor, widths: tuple[int, ...]) -> tuple[torch.Size, int]:
-        """Leading shape and width of a (stacked) scan whose last dim is one of ``widths``."""
-        width = scan.shape[-1] if scan.ndim else -1
-        if width not in widths:
+    def _check(self, scan: torch.Tensor, pooled: bool) -> torch.Size:
+        """Leading shape of a (stacked) scan: raw ``[..., (n_stack,) n_rays]`` or, with ``pooled``,
+        ``[..., (n_stack,) pool_bins]``; raises on anything else, naming both widths."""
+        if pooled and not self.pools:
             raise ValueError(
-                f"ScanEncoder: expected scans [..., {self.n_rays}]"
-                + (f" (or pooled [..., {self.pool_bins}])" if len(widths) > 1 else "")
-                + f", got {tuple(scan.shape)}."
+                f"ScanEncoder: pooled=True, but this encoder does not pool (pool_bins={self.pool_bins}, "
+                f"n_rays={self.n_rays}); pass the raw scans [..., {self.n_rays}] with pooled=False."
+            )
+        expected = self.pool_bins if pooled else self.n_rays
+        width = scan.shape[-1] if scan.ndim else -1
+        if width != expected:
+            what = f"pooled scans [..., {self.pool_bins}] (from ScanEncoder.pool)" if pooled else f"scans [..., {self.n_rays}]"
+            raise ValueError(
+                f"ScanEncoder: expected {what}, got {tuple(scan.shape)} (last dim {width}); this encoder "
+                f"was built for n_rays={self.n_rays}. Fix: build the env with n_rays={self.n_rays}, or the encoder "
+                f"(model.pool_bins / env.n_rays of the recipe) for the env's scans."
             )
         if self.n_stack == 1:
-            return scan.shape[:-1], width
+            return scan.shape[:-1]
         if scan.ndim < 2 or scan.shape[-2] != self.n_stack:
             raise ValueError(
-                f"ScanEncoder: expected stacked scans [..., {self.n_stack}, {self.n_rays}], got "
+                f"ScanEncoder: expected stacked scans [..., {self.n_stack}, {expected}], got "
                 f"{tuple(scan.shape)}; add a ScanStack(n_stack={self.n_stack}) transform to the env."
             )
-        return scan.shape[:-2], width
+        return scan.shape[:-2]
 
-    def leading_shape(self, scan: torch.Tensor) -> torch.Size:
-        """The batch dims of ``scan`` (all but the ray, and stack, dims); raises on a bad shape."""
-        widths = (self.n_rays, self.pool_bins) if self.pools else (self.n_rays,)
-        return self._check(scan, widths)[0]
+    def leading_shape(self, scan: torch.Tensor, pooled: bool = False) -> torch.Size:
+        """The batch dims of ``scan`` (all but the ray, and stack, dims); raises on a bad shape.
+
+        ``pooled``: ``scan`` is the output of :meth:`pool` (``pool_bins`` wide) rather than raw rays.
+        """
+        return self._check(scan, pooled)
 
     @property
     def pools(self) -> bool:
@@ -118,10 +130,11 @@ class ScanEncoder(nn.Module):
     def pool(self, scan: torch.Tensor) -> torch.Tensor:
         """Min-pool raw scans ``[..., (n_stack,) n_rays]`` to ``[..., (n_stack,) pool_bins]`` (metres).
 
-        ``forward`` accepts the result directly, so a training loop can pool a batch once instead
-        of on every pass (pooling is memory-bound, and the pooled batch is 9× smaller to shuffle).
+        ``forward(..., pooled=True)`` accepts the result directly, so a training loop can pool a
+        batch once instead of on every pass (pooling is memory-bound, and the pooled batch is 9×
+        smaller to shuffle).
         """
-        lead, _ = self._check(scan, (self.n_rays,))
+        self._check(scan, pooled=False)
         if not self.pools:
             return scan
         x = scan.reshape(-1, self.n_stack, self.n_rays)
@@ -129,15 +142,21 @@ class ScanEncoder(nn.Module):
         x = -F.adaptive_max_pool1d(-x, self.pool_bins)
         return x.reshape(*scan.shape[:-1], self.pool_bins)
 
-    def forward(self, scan: torch.Tensor) -> torch.Tensor:
-        lead = self.leading_shape(scan)
+    def forward(self, scan: torch.Tensor, pooled: bool = False) -> torch.Tensor:
+        """``[..., (n_stack,) n_rays]`` scans (m), or with ``pooled`` the output of :meth:`pool`, → ``[..., out_dim]``."""
+        lead = self.leading_shape(scan, pooled)
         x = scan.reshape(-1, self.n_stack, scan.shape[-1])
-        return map_row_chunks(self._embed, self.chunk_rows, x).reshape(*lead, self.out_dim)
+        embed = self._embed_pooled if pooled else self._embed
+        return map_row_chunks(embed, self.chunk_rows, x).reshape(*lead, self.out_dim)
 
     def _embed(self, x: torch.Tensor) -> torch.Tensor:
-        """``[N, n_stack, width]`` raw or pooled scans (metres) → ``[N, out_dim]``."""
-        if x.shape[-1] == self.n_rays and self.pools:
+        """``[N, n_stack, n_rays]`` raw scans (metres) → ``[N, out_dim]``."""
+        if self.pools:
             x = self.pool(x)  # per chunk: pooling is memory-bound too
+        return self._embed_pooled(x)
+
+    def _embed_pooled(self, x: torch.Tensor) -> torch.Tensor:
+        """``[N, n_stack, pool_bins or n_rays]`` scans the CNN reads directly (metres) → ``[N, out_dim]``."""
         x = F.relu(self.conv1(x * (1.0 / self.max_range)))
         x = F.relu(self.conv2(x))
         return F.relu(self.fc(x.flatten(1)))

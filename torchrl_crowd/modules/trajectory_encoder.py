@@ -78,6 +78,9 @@ class TrajectoryEncoder(TensorDictModuleBase):
         if scan_key is None:
             scan_key = "scan" if scan_encoder.n_stack == 1 else "scan_stack"
         self.scan_key = (group, "observation", scan_key)
+        #: where a training loop puts scans already min-pooled by ``scan_encoder.pool`` (read instead of
+        #: ``scan_key`` when present: pooled input is named, never guessed from the scan's width)
+        self.pooled_scan_key = (group, "observation", f"{scan_key}_pooled")
         self.state_key = (group, "observation", "state")
         self.hidden_key = (group, "rnn_hidden")
         self.feature_key = (group, "feature")
@@ -89,7 +92,10 @@ class TrajectoryEncoder(TensorDictModuleBase):
     # ------------------------------------------------------------------ helpers
     def embed_step(self, tensordict: TensorDictBase) -> torch.Tensor:
         """Per-step input of the GRU, ``[..., n, embed_dim]`` (no recurrence)."""
-        scan = tensordict.get(self.scan_key, None)
+        scan = tensordict.get(self.pooled_scan_key, None)
+        pooled = scan is not None
+        if not pooled:
+            scan = tensordict.get(self.scan_key, None)
         state = tensordict.get(self.state_key, None)
         if scan is None or (state is None and self.state_dim):
             raise KeyError(
@@ -98,7 +104,7 @@ class TrajectoryEncoder(TensorDictModuleBase):
             )
         if self.state_dim and state.shape[-1] != self.state_dim:
             raise ValueError(f"TrajectoryEncoder: state has {state.shape[-1]} entries, expected {self.state_dim}.")
-        lead = self.scan_encoder.leading_shape(scan)
+        lead = self.scan_encoder.leading_shape(scan, pooled)
         if self.state_dim and state.shape[:-1] != lead:
             raise ValueError(
                 f"TrajectoryEncoder: scan {tuple(scan.shape)} and state {tuple(state.shape)} disagree on the "
@@ -108,11 +114,15 @@ class TrajectoryEncoder(TensorDictModuleBase):
         rows = [scan.reshape(lead.numel(), *scan.shape[len(lead):])]
         if self.state_dim:
             rows.append(state.reshape(lead.numel(), self.state_dim))
-        x = map_row_chunks(self._embed_rows, self.scan_encoder.chunk_rows, *rows)
+        embed = self._embed_pooled_rows if pooled else self._embed_rows
+        x = map_row_chunks(embed, self.scan_encoder.chunk_rows, *rows)
         return x.reshape(*lead, x.shape[-1])
 
-    def _embed_rows(self, scan: torch.Tensor, state: torch.Tensor | None = None) -> torch.Tensor:
-        parts = [self.scan_encoder(scan)]
+    def _embed_pooled_rows(self, scan: torch.Tensor, state: torch.Tensor | None = None) -> torch.Tensor:
+        return self._embed_rows(scan, state, pooled=True)
+
+    def _embed_rows(self, scan: torch.Tensor, state: torch.Tensor | None = None, pooled: bool = False) -> torch.Tensor:
+        parts = [self.scan_encoder(scan, pooled=pooled)]
         if state is not None:
             parts.append(state)
         return F.relu(self.embed(torch.cat(parts, dim=-1)))

@@ -17,7 +17,15 @@ from torchrl_crowd.modules.agent_mask import agent_mask
 from torchrl_crowd.objectives.discriminator_loss import DiscriminatorLoss
 from torchrl_crowd.objectives.gae import multiagent_gae
 
-__all__ = ["HAPPOLoss"]
+__all__ = ["HAPPOLoss", "TrainingDiverged"]
+
+
+class TrainingDiverged(FloatingPointError):
+    """A loss term or a gradient of the update is NaN or infinite; raised before the optimizer step.
+
+    The message names the term (``loss_entropy``, ``grad_norm_actor`` ...); the training loop adds
+    the iteration. Typical cause: learning rates too large for the reward scale.
+    """
 
 
 def _masked_mean(value: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
@@ -395,10 +403,20 @@ class HAPPOLoss(nn.Module):
         batch.set(self.keys["advantage"], lagrange_lambda * adv_main + adv_aux)
         return batch
 
+    def _critic_condition(self, source: TensorDictBase, target: TensorDictBase) -> None:
+        """Copies the condition a conditioned critic reads (``critic.condition_key``) from ``source``."""
+        key = getattr(self.critic, "condition_key", None)
+        if key is not None:
+            value = source.get(key, None)
+            if value is None:
+                raise KeyError(f"HAPPOLoss: the critic reads {key}, missing from the batch.")
+            target.set(key, value)
+
     def _values(self, tensordict: TensorDictBase, feature: torch.Tensor, mask: torch.Tensor):
         td = TensorDict({}, batch_size=tensordict.batch_size, device=tensordict.device)
         td.set(self.keys["feature"], feature)
         td.set(self.keys["mask"], mask)
+        self._critic_condition(tensordict, td)
         td = self.critic(td)
         return td.get(self.keys["value_main"]), td.get(self.keys["value_aux"])
 
@@ -483,33 +501,54 @@ class HAPPOLoss(nn.Module):
         for chunk in order.chunk(num_minibatches):
             yield flat[chunk]
 
-    def _step(self, loss: torch.Tensor, optimizer: torch.optim.Optimizer) -> float:
+    def _step(self, loss: torch.Tensor, optimizer: torch.optim.Optimizer,
+              terms: dict[str, torch.Tensor] | None = None, what: str = "actor") -> float:
+        """Backward and optimizer step of ``loss`` (the sum of ``terms``); returns the gradient norm.
+
+        Raises:
+            TrainingDiverged: a term of the loss, or the gradient, is NaN or infinite. Nothing has been
+                stepped then, so the parameters are still those of the last finite update.
+        """
+        terms = terms or {"loss": loss}
+        if not bool(torch.isfinite(loss.detach())):
+            bad = [f"{name}={float(value.detach()):g}" for name, value in terms.items()
+                   if not bool(torch.isfinite(value.detach()))] or [f"loss={float(loss.detach()):g}"]
+            raise TrainingDiverged(f"the {what} loss is not finite ({', '.join(bad)})")
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         params = [p for group in optimizer.param_groups for p in group["params"] if p.grad is not None]
         norm = 0.0
-        if self.max_grad_norm is not None and params:
-            norm = float(torch.nn.utils.clip_grad_norm_(params, self.max_grad_norm))
+        if params:
+            if self.max_grad_norm is not None:
+                norm = float(torch.nn.utils.clip_grad_norm_(params, self.max_grad_norm))
+                total = norm
+            else:
+                total = float(torch.nn.utils.get_total_norm([p.grad for p in params]))
+            if not math.isfinite(total):
+                raise TrainingDiverged(f"the gradient of the {what} loss is not finite (grad_norm_{what}={total:g}; "
+                                       f"terms {', '.join(f'{k}={float(v.detach()):g}' for k, v in terms.items())})")
         optimizer.step()
         return norm
 
     def prepool(self, batch: TensorDictBase) -> TensorDictBase:
         """A shallow copy of ``batch`` whose scans are min-pooled once by f_β's ScanEncoder.
 
-        Every pass of an iteration (epochs, factors, critic features) then skips the pooling and
-        shuffles 9× less scan data; the embedding is unchanged. Returns ``batch`` itself when the
-        encoder does not pool.
+        The pooled scans go to the encoder's ``pooled_scan_key`` (the raw ones are dropped from the
+        copy), so every pass of an iteration (epochs, factors, critic features) skips the pooling
+        and shuffles 9× less scan data; the embedding is unchanged. Returns ``batch`` itself when
+        the encoder does not pool.
         """
         scan_encoder = getattr(self.encoder, "scan_encoder", None)
         scan_key = getattr(self.encoder, "scan_key", None)
-        if scan_encoder is None or scan_key is None or not getattr(scan_encoder, "pools", False):
+        pooled_key = getattr(self.encoder, "pooled_scan_key", None)
+        if scan_encoder is None or pooled_key is None or not getattr(scan_encoder, "pools", False):
             return batch
         scan = batch.get(scan_key, None)
-        if scan is None or scan.shape[-1] != scan_encoder.n_rays:
+        if scan is None:
             return batch
-        work = batch.clone(False)
+        work = batch.exclude(scan_key)
         with torch.no_grad():
-            work.set(scan_key, scan_encoder.pool(scan))
+            work.set(pooled_key, scan_encoder.pool(scan))
         return work
 
     @torch.no_grad()
@@ -584,14 +623,15 @@ class HAPPOLoss(nn.Module):
                     with record_function("happo.actor_forward"):
                         out, feature = self.actor_loss(minibatch, actor)
                         loss = out["loss_objective"] + out["loss_entropy"]
+                        terms = {"loss_objective": out["loss_objective"], "loss_entropy": out["loss_entropy"]}
                         if self.discriminator_loss is not None:
-                            code = minibatch.get(self.discriminator_loss.latent_index_key)
-                            disc = self.discriminator_loss.from_features(feature, code, agent_mask(minibatch, self.group))
+                            disc = self.discriminator_loss.from_batch(minibatch, feature)
                             loss = loss + disc["loss_discriminator"]
+                            terms["loss_discriminator"] = disc["loss_discriminator"]
                             record("loss_discriminator", disc["loss_discriminator"].detach())
                             record("discriminator_accuracy", disc["accuracy"])
                     with record_function("happo.actor_backward_step"):
-                        record("grad_norm_actor", self._step(loss, actor_optimizer))
+                        record("grad_norm_actor", self._step(loss, actor_optimizer, terms, "actor"))
                     for key in ("loss_objective", "loss_entropy", "entropy", "clip_fraction", "kl_approx"):
                         record(key, out[key].detach())
             if position < n_agents - 1:
@@ -612,12 +652,16 @@ class HAPPOLoss(nn.Module):
             value = batch.get(self.keys[name], None)
             if value is not None:
                 critic_group.set(self.keys[name][-1], value)
-        critic_td = TensorDict({self.group: critic_group}, batch_size=batch.batch_size, device=batch.device).reshape(-1)
+        critic_td = TensorDict({self.group: critic_group}, batch_size=batch.batch_size, device=batch.device)
+        self._critic_condition(batch, critic_td)
+        critic_td = critic_td.reshape(-1)
         for _ in range(ppo_epochs):
             for minibatch in self._minibatches(critic_td, num_minibatches, generator, by_env=False):
                 with record_function("happo.critic_update"):
                     out = self.critic_loss(minibatch, minibatch.get(self.keys["feature"]))
-                    record("grad_norm_critic", self._step(out["loss_critic"], critic_optimizer))
+                    record("grad_norm_critic", self._step(
+                        out["loss_critic"], critic_optimizer,
+                        {k: out[k] for k in ("loss_critic_main", "loss_critic_aux") if k in out.keys()}, "critic"))
                 for key in ("loss_critic", "loss_critic_main", "loss_critic_aux", "value_clip_fraction"):
                     if key in out.keys():
                         record(key, out[key].detach())

@@ -70,6 +70,33 @@ class Scenario(ABC):
         if n_humans == 0 and not robot:
             raise ValueError("an env needs at least one agent: set n_humans >= 1 or robot=True")
 
+    def start_clearance(self, robot: bool) -> tuple[float, float]:
+        """``(separation, wall_distance)`` this scenario guarantees at the start of an episode, in metres.
+
+        ``separation``: the smallest centre distance two starts can have; ``wall_distance``: the
+        smallest distance of a start from a wall. ``inf`` where the scenario guarantees nothing
+        (the default; a scenario that gives its own radii, like ``Replay``, needs no check).
+        """
+        return math.inf, math.inf
+
+    def check_radius(self, radius: float, n_agents: int, robot: bool) -> None:
+        """Raises ``ValueError`` when agents of ``radius`` (m) could overlap each other or a wall at their starts.
+
+        Such agents would all collide at the first step; the message names the radius, the
+        scenario's clearance and the largest radius it admits.
+        """
+        separation, wall_distance = self.start_clearance(robot)
+        if n_agents >= 2 and 2 * radius > separation:
+            raise ValueError(
+                f"radius={radius:g} m: scenario {self.name!r} may start two agents {separation:.3f} m apart (centre to "
+                f"centre), so discs of radius > {separation / 2:.3f} m would overlap and collide at the first step. "
+                f"Fix: radius <= {separation / 2:.3f} m, or a roomier scenario (scenario_kwargs).")
+        if radius > wall_distance:
+            raise ValueError(
+                f"radius={radius:g} m: scenario {self.name!r} may start an agent {wall_distance:.3f} m from a wall, so "
+                f"discs of radius > {wall_distance:.3f} m would touch it and collide at the first step. "
+                f"Fix: radius <= {wall_distance:.3f} m, or a roomier scenario (scenario_kwargs).")
+
     @abstractmethod
     def sample(self, num_envs: int, n_humans: int, robot: bool, generator: torch.Generator, device) -> Episodes:
         """Draws ``num_envs`` episodes; see :class:`Episodes`."""

@@ -42,6 +42,14 @@ class CircleCross(Scenario):
         self.max_humans = n_slots - 1
         self.extent = (room_size / 2, room_size / 2)
 
+    def start_clearance(self, robot: bool) -> tuple[float, float]:
+        """Adjacent slots are at least half a slot apart in angle (a quarter-slot jitter each), on a
+        circle of radius at least ``circle_radius - position_noise``; the outermost start is
+        ``circle_radius + position_noise`` from the centre."""
+        spacing = 2 * math.pi / self.n_slots
+        separation = 2 * (self.circle_radius - self.position_noise) * math.sin(spacing / 4) if self.n_slots > 1 else math.inf
+        return separation, self.room_size / 2 - (self.circle_radius + self.position_noise)
+
     def sample(self, num_envs, n_humans, robot, generator, device) -> Episodes:
         n_agents = n_humans + int(robot)
         slot_order = torch.argsort(torch.rand(num_envs, self.n_slots, generator=generator, device=device), dim=-1)

@@ -1,6 +1,8 @@
 """``open_room``: the 3.5×3.5 m workspace of the real-data comparison; 2–3 humans crossing."""
 from __future__ import annotations
 
+import math
+
 import torch
 
 from .base import Episodes, Scenario, sample_with_clearance, uniform
@@ -44,6 +46,10 @@ class OpenRoom(Scenario):
         start = torch.stack((sx.gather(-1, pick).squeeze(-1), sy.gather(-1, pick).squeeze(-1)), dim=-1)
         goal = torch.stack((gx.gather(-1, pick).squeeze(-1), gy.gather(-1, pick).squeeze(-1)), dim=-1)
         return start, goal
+
+    def start_clearance(self, robot: bool) -> tuple[float, float]:
+        """Starts are rejection-sampled ``clearance`` apart, on lines ``inset`` from the border (a wall only with ``walls``)."""
+        return self.clearance, self.inset if self.with_walls else math.inf
 
     def sample(self, num_envs, n_humans, robot, generator, device) -> Episodes:
         from .base import rectangle_walls

@@ -60,6 +60,10 @@ class Room(Scenario):
         pts = torch.cat((self.walls.reshape(-1, 2), self.start_regions.reshape(-1, 2), self.goal_regions.reshape(-1, 2)))
         self.extent = (float(pts[:, 0].abs().max()) + 0.5, float(pts[:, 1].abs().max()) + 0.5)
 
+    def start_clearance(self, robot: bool) -> tuple[float, float]:
+        """Starts are rejection-sampled ``clearance`` apart and ``wall_clearance`` from every wall."""
+        return self.clearance, self.wall_clearance if self.walls.shape[0] else float("inf")
+
     @staticmethod
     def _in_regions(regions, index, generator, device):
         rect = regions[index]  # [n, A, 4]

@@ -57,6 +57,16 @@ class SquareCross(Scenario):
     def capacity(self, robot: bool) -> int:
         return 9 if robot else 12
 
+    def start_clearance(self, robot: bool) -> tuple[float, float]:
+        """The smallest distance between two usable start slots (and the robot's start), less the
+        jitter of both, and the start lines' distance from the walls less the jitter."""
+        points = self._slot_start.reshape(-1, 2)
+        if robot:
+            points = torch.cat((points[~self._robot_blocked.reshape(-1)], torch.tensor([self._robot_start])))
+        gaps = torch.cdist(points, points) + torch.eye(points.shape[0]) * 1e9
+        jitter = 2 * 2 ** 0.5 * self.position_noise
+        return float(gaps.min()) - jitter, self.inset - self.position_noise
+
     def sample(self, num_envs, n_humans, robot, generator, device) -> Episodes:
         slot_start = self._slot_start.to(device)
         slot_goal = self._slot_goal.to(device)

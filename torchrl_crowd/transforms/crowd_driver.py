@@ -113,6 +113,7 @@ class CrowdDriver(Transform):
 
     def _keep_and_strip(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Caches the humans' outputs for the crowd model, removes them, sets the root done."""
+        self._check_parent(tensordict)  # a robot-free env reaches here before any spec is transformed
         saved = {}
         if self.crowd_state is not None and self.crowd_state.batch_size == tensordict.batch_size:
             # The model's own state keys survive the refresh of the humans' outputs.
