@@ -260,9 +260,11 @@ SCHEMA: dict[str, Any] = {
         ),
         "constraint_states": Field(
             "str", "all",
-            "states the PI error alpha*V* - V_main is averaged over: all visited agent-steps, or episode_start "
-            "(the expected return from the start distribution; V* there does not drift with the current policy)",
-            choices=("all", "episode_start"),
+            "what the PI error alpha*V* - V_main compares: the critics' values on all visited agent-steps, or on "
+            "episode_start states (V* there does not drift with the current policy), or episode_return: the "
+            "measured mean r_main return of the episodes of the success window against stage 1's own (read from "
+            "its checkpoint, or lagrangian.v_star), with no critic in the constraint",
+            choices=("all", "episode_start", "episode_return"),
         ),
     },
     "logging": {

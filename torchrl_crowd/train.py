@@ -15,7 +15,8 @@ Collection is a plain loop over ``env.step_and_maybe_reset`` (what ``env.rollout
 break_when_any_done=False)`` does inside) rather than a ``torchrl.collectors.Collector``: it keeps the
 carried TensorDict in our hands, which makes ``--resume`` exact, and measured on 2 CPU cores it is
 as fast or faster (see ``docs/training.md``). ``collector.kind=collector`` selects the TorchRL
-collector instead.
+collector instead; ``collector.kind=multi_sync`` / ``ray`` split the envs over ``collector.num_workers``
+processes or Ray actors (:mod:`torchrl_crowd.collectors`, ``docs/scaling.md``).
 
 A run directory holds ``recipe.yaml`` (resolved), ``metrics.csv``, ``checkpoints/`` and
 ``summary.json``. ``--resume`` restores every state (networks, optimizers, PI controller, the
@@ -54,6 +55,7 @@ from torchrl_crowd.recipes import (
     resolve_stage1_checkpoint,
 )
 from torchrl_crowd.transforms import DiscriminatorReward
+from torchrl_crowd.collectors import DISTRIBUTED_KINDS, WorkerCollection, make_worker_collection
 
 __all__ = ["train", "collect", "episode_statistics", "episode_start_steps", "StageOneCritic", "Learner",
            "LEARNERS", "build_crowd_learner", "build_robot_learner", "collect_phase", "reward_phase",
@@ -63,7 +65,8 @@ __all__ = ["train", "collect", "episode_statistics", "episode_start_steps", "Sta
 G = "humans"
 ROBOT = "robot"
 #: Recipe sections that may change when a run is resumed (budgets and bookkeeping, not the method).
-RESUMABLE_CHANGES = ("run.max_iterations", "run.target_success", "collector.total_frames", "logging.", "checkpoint.")
+RESUMABLE_CHANGES = ("run.max_iterations", "run.target_success", "collector.total_frames", "logging.", "checkpoint.",
+                     "collector.num_workers", "collector.worker_threads", "collector.ray.")
 
 
 # ----------------------------------------------------------------------------- collection
@@ -178,6 +181,7 @@ class StageOneCritic:
         self.networks.requires_grad_(False)
         self.path = Path(checkpoint)
         self.hidden: torch.Tensor | None = None  # [B, n, 1, H] entering the next batch
+        self.episode_return: float | None = None  # J* of lagrangian.constraint_states=episode_return
 
     @torch.no_grad()
     def values(self, batch: TensorDictBase) -> torch.Tensor:
@@ -219,6 +223,22 @@ class StageOneCritic:
             td = self.networks.encoder(td)
         td.set((G, "mask"), agent_mask(selected, G))
         return self.networks.critic(td).get((G, "state_value_main"))
+
+
+def stage1_episode_return(checkpoint: Path) -> float:
+    """J*: the mean r_main return of the episodes in the stage-1 run's success window at ``checkpoint``.
+
+    Raises:
+        RecipeError: the checkpoint holds no finished episodes to average.
+    """
+    window = Checkpointer.load(checkpoint, map_location="cpu").get("window") or []
+    value = _window_return(window)
+    if not math.isfinite(value):
+        raise RecipeError(
+            f"lagrangian.constraint_states=episode_return: the stage-1 checkpoint {checkpoint} holds no finished "
+            "episodes to measure J* on. Fix: give lagrangian.v_star=NUMBER or use a later stage-1 checkpoint."
+        )
+    return value
 
 
 def _observations(batch: TensorDictBase, is_init: torch.Tensor) -> TensorDict:
@@ -365,6 +385,8 @@ def build_crowd_learner(recipe: Recipe, device: torch.device, seed: int) -> Lear
     # V* source first: a missing stage-1 run fails before anything expensive.
     stage1_path = resolve_stage1_checkpoint(recipe)
     stage1 = StageOneCritic(stage1_path, recipe, device) if stage1_path is not None else None
+    if stage1 is not None and recipe.lagrangian.constraint_states == "episode_return":
+        stage1.episode_return = stage1_episode_return(stage1_path)
     networks = build_networks(recipe, device=device)
     latent_generator = torch.Generator(device=device).manual_seed(seed + 1)
     env = build_env(recipe, networks, seed=seed, latent_generator=latent_generator, device=device)
@@ -473,6 +495,16 @@ def constraint_phase(learner: Learner, state: LoopState, batch: TensorDictBase, 
     reading = ConstraintReading(v_main, agent_mask(batch, group))
     if learner.lagrangian is None:
         return reading
+    if lag.constraint_states == "episode_return":
+        # the measured returns of the window's episodes against stage 1's: both sides are observed, no critic
+        measured = _window_return(state.window)
+        if not math.isfinite(measured):
+            return reading
+        reading = ConstraintReading(torch.tensor(measured), torch.tensor(True))
+        reading.v_star = lag.v_star if lag.v_star is not None else learner.stage1.episode_return
+        state.lagrange_lambda = learner.lagrangian.update(reading.v_main, reading.v_star)
+        learner.loss.combine_advantages(batch, state.lagrange_lambda)
+        return reading
     starts = None
     if lag.constraint_states == "episode_start":
         starts = episode_start_steps(batch)
@@ -557,8 +589,13 @@ def iteration_metrics(learner: Learner, state: LoopState, batch: TensorDictBase,
 
 
 def checkpoint_state(recipe: Recipe, learner: Learner, state: LoopState, collector=None) -> dict[str, Any]:
-    """Every state an exact ``--resume`` needs: networks, optimizers, λ, simulator, generators, carried TensorDict."""
+    """Every state an exact ``--resume`` needs: networks, optimizers, λ, simulator, generators, carried TensorDict.
+
+    With ``collector.kind=multi_sync`` / ``ray`` the envs live in the workers: ``"carry"`` is ``None`` and
+    ``"simulator"`` is the learner's own (unstepped) env; a resumed run's workers start from fresh resets.
+    """
     driver = learner.crowd_driver
+    distributed = isinstance(collector, WorkerCollection)
     return {
         "recipe": recipe.to_dict(), "model": learner.networks.state_dict(),
         "actor_optimizer": learner.actor_optimizer.state_dict(),
@@ -569,7 +606,7 @@ def checkpoint_state(recipe: Recipe, learner: Learner, state: LoopState, collect
         "latent_generator": learner.latent_generator.get_state() if learner.latent_generator is not None else None,
         "crowd_state": driver.crowd_state.clone() if driver is not None and driver.crowd_state is not None else None,
         "update_generator": state.update_generator.get_state(),
-        "carry": (state.carry if collector is None else collector._carrier).clone(),
+        "carry": None if distributed else (state.carry if collector is None else collector._carrier).clone(),
         "running_return": state.running_return.clone(), "window": list(state.window),
         "frames": state.frames, "wall_time_s": state.wall_time, "best": dict(state.best),
     }
@@ -592,7 +629,7 @@ def restore_checkpoint(saved: dict[str, Any], learner: Learner, state: LoopState
     state.update_generator.set_state(saved["update_generator"])
     if collector is None:
         state.carry = saved["carry"]
-    else:
+    elif not isinstance(collector, WorkerCollection):  # the workers' envs restart from fresh resets
         collector._carrier.update(saved["carry"])
     state.best.update(saved.get("best", {}))
     state.running_return = saved["running_return"]
@@ -790,7 +827,7 @@ def _train(recipe: Recipe, out_dir: Path, resume: bool, echo: Callable[[str], No
     collector = _make_collector(recipe, learner.env, learner.networks.policy) if recipe.collector.kind == "collector" else None
     lag = recipe.lagrangian
     state = LoopState(
-        carry=learner.env.reset() if collector is None else None,
+        carry=learner.env.reset() if recipe.collector.kind == "rollout" else None,
         running_return=torch.zeros(num_envs, learner.n_agents, 1, device=device),
         window=deque(maxlen=recipe.logging.success_window),
         update_generator=torch.Generator().manual_seed(seed + 2),
@@ -807,6 +844,8 @@ def _train(recipe: Recipe, out_dir: Path, resume: bool, echo: Callable[[str], No
                        config=recipe.to_dict(), resume_from_iteration=state.iteration if saved else None)
     progress = _progress_bar(recipe, state.frames, frames_per_batch)
     stop_reason, metrics = "total_frames", {}
+    if recipe.collector.kind in DISTRIBUTED_KINDS:  # after the restore: the workers start from its weights
+        collector = collector_iter = make_worker_collection(recipe, learner.networks.policy, state.iteration)
     try:
         while (reason := "interrupted" if stop.received is not None else _stop_reason(recipe, state)) is None:
             start = time.perf_counter()

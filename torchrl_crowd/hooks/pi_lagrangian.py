@@ -74,7 +74,8 @@ class PILagrangian:
             mask: optional bool mask broadcastable to the values (live agent-steps only).
         """
         error = self.alpha * self._mean("v_star", v_star, mask) - self._mean("v_main", v_main, mask)
-        self.integral = max(0.0, self.integral + self.ki * error)
+        # anti-windup: the integral stays in [0, lambda_max], so λ leaves the clamp as soon as the error turns
+        self.integral = min(max(0.0, self.integral + self.ki * error), self.lambda_max)
         self.value = min(max(self.kp * error + self.integral, 0.0), self.lambda_max)
         self.last_error = error
         return self.value
