@@ -234,3 +234,29 @@ def test_a_second_run_into_the_same_directory_is_refused(tmp_path):
     with RunLock(tmp_path):
         assert (tmp_path / ".lock").read_text() == str(os.getpid())
     assert not (tmp_path / ".lock").exists()
+
+
+def test_episode_return_constraint_compares_measured_returns(tmp_path):
+    """constraint_states=episode_return: V_main is the window's mean measured return, V* stage 1's own."""
+    from torchrl_crowd.train import stage1_episode_return
+
+    stage1 = tmp_path / "optimal"
+    common = ["env.scenario=open_room", "env.n_humans=2", "env.time_limit=1.5", "collector.rollout_steps=40",
+              "optim.sequence_length=4"]
+    train(load_recipe(RECIPES / "optimal.yaml", TINY + common + ["run.max_iterations=2"]), stage1, echo=_quiet)
+    j_star = stage1_episode_return(stage1 / "checkpoints" / "last.pt")
+    saved = torch.load(stage1 / "checkpoints" / "last.pt", weights_only=False)
+    window = saved["window"]
+    assert j_star == pytest.approx(sum(c["return_sum"] for c in window) / sum(c["finished"] for c in window))
+    args = TINY + common + ["run.max_iterations=3", f"lagrangian.stage1_checkpoint={stage1}/checkpoints/last.pt",
+                            "lagrangian.constraint_states=episode_return", "lagrangian.kp=0.0", "lagrangian.ki=0.5",
+                            "lagrangian.lambda_init=1.0", "lagrangian.mode=pi"]
+    train(load_recipe(RECIPES / "proposed_3c.yaml", args), tmp_path / "p3", echo=_quiet)
+    rows = [r for r in csv.DictReader(open(tmp_path / "p3" / "metrics.csv")) if r["episode_return"] not in ("", "nan")]
+    assert rows, "no episode finished in the stage-2 run"
+    lam = 1.0
+    for row in rows:  # λ integrates 0.5 · (0.9 · J* − J) clamped to [0, lambda_max]: both sides are measured
+        assert float(row["v_star"]) == pytest.approx(j_star, rel=1e-5)
+        assert float(row["v_main"]) == pytest.approx(float(row["episode_return"]), rel=1e-5)
+        lam = min(max(lam + 0.5 * (0.9 * j_star - float(row["episode_return"])), 0.0), 100.0)
+        assert float(row["lambda"]) == pytest.approx(lam, rel=1e-4, abs=1e-6)

@@ -7,6 +7,7 @@ The key layout is documented in ``docs/tensordict.md``.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Sequence
@@ -17,14 +18,19 @@ from torchrl.data import Composite
 from torchrl.envs import EnvBase
 
 from .. import scenarios as scenario_lib
-from ..sim.geometry import cast_rays, _cast_chunk, disc_segment_overlap, pairwise_surface_distance, ray_offsets, wrap_angle
+from ..sim.geometry import (cast_rays, _cast_chunk, pairwise_surface_distance, ray_offsets,
+                            swept_disc_contacts, swept_disc_segment_contact, wrap_angle)
+from ..sim.compile import MaybeCompiled, check_compile_choice
 from ..sim.kinematics import holonomic_step, unicycle_step
-from .specs import INFO_FLOAT_KEYS, done_spec, group_action_spec, group_observation_spec, world_spec
+from .specs import INFO_FLOAT_KEYS, OBSERVATION_MODES, done_spec, group_action_spec, group_observation_spec, world_spec
 
 __all__ = ["CrowdEnv", "RewardParams", "REWARD_TERMS", "REWARD_WEIGHT_TERMS"]
 
 ON_DONE = ("leave", "stop", "new_goal")
 GROUPS = ("humans", "robot")
+#: ``compile_raycast="auto"`` compiles the ray cast from this many rays per step (B × scanning agents ×
+#: n_rays; 64 envs of 6 agents with 720 rays): below it, compilation (seconds) outweighs the gain.
+AUTO_COMPILE_MIN_RAYS = 64 * 6 * 720
 #: the terms of eq. (1)–(2), in the order of ``(G, "info", "reward_<term>")``
 REWARD_TERMS = ("goal", "collision", "progress", "discomfort")
 #: which terms each entry of a per-agent ``(G, "condition", "reward_weights")`` scales: CCP's
@@ -114,11 +120,52 @@ def _strict_int(name: str, value):
     return value
 
 
+def _check_device(device) -> torch.device:
+    """``device`` as a ``torch.device`` that exists on this machine; ``ValueError`` naming it otherwise."""
+    try:
+        resolved = torch.device(device)
+    except (RuntimeError, TypeError):
+        raise ValueError(f"device={device!r} is not a torch device. Fix: use 'cpu', 'cuda' or 'cuda:N'.") from None
+    if resolved.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ValueError(f"device={device!r}, but CUDA is not available on this machine. Fix: use device='cpu'.")
+        if resolved.index is not None and resolved.index >= torch.cuda.device_count():
+            raise ValueError(f"device={device!r}, but this machine has {torch.cuda.device_count()} CUDA device(s). "
+                             f"Fix: use cuda:0 ... cuda:{torch.cuda.device_count() - 1}.")
+    elif resolved.type == "mps" and not torch.backends.mps.is_available():
+        raise ValueError(f"device={device!r}, but MPS is not available on this machine. Fix: use device='cpu'.")
+    elif resolved.type not in ("cpu", "cuda", "mps"):
+        raise ValueError(f"device={device!r}: CrowdEnv runs on cpu, cuda or mps. Fix: use one of them.")
+    return resolved
+
+
 def _range(value, what: str) -> tuple[float, float]:
     low, high = (value, value) if isinstance(value, (int, float)) else tuple(map(float, value))
     if not (math.isfinite(low) and math.isfinite(high)) or low <= 0 or high < low:
         raise ValueError(f"{what} must be a positive number or a range (low, high) with 0 < low <= high, got {value}")
     return float(low), float(high)
+
+
+#: root keys of the env's TensorDicts a group key must not shadow
+_ROOT_KEYS = ("world", "done", "terminated", "truncated", "next", "collector", "_reset", "_step")
+
+
+def _group_keys(value, groups: Sequence[str]) -> dict[str, str]:
+    """``{group: TensorDict key}`` for every group of the env, from a partial renaming ``value``."""
+    value = {} if value is None else value
+    if not isinstance(value, dict):
+        raise ValueError(f"group_keys must be a dict {{group: key}}, e.g. {{'humans': 'agents'}}, got {value!r}")
+    unknown = [g for g in value if g not in groups]
+    if unknown:
+        raise ValueError(f"group_keys: unknown group(s) {unknown}; this env has groups {list(groups)}")
+    keys = {g: value.get(g, g) for g in groups}
+    for group, key in keys.items():
+        if not isinstance(key, str) or not key or key in _ROOT_KEYS:
+            raise ValueError(f"group_keys[{group!r}] must be a non-empty string other than {list(_ROOT_KEYS)}, "
+                             f"got {key!r}")
+    if len(set(keys.values())) != len(keys):
+        raise ValueError(f"group_keys must give every group its own key, got {keys}")
+    return keys
 
 
 class CrowdEnv(EnvBase):
@@ -163,13 +210,24 @@ class CrowdEnv(EnvBase):
             rule-based crowd, which reads ``"world"``, costs one agent's scan instead of ``H + 1``).
         out_of_bounds: ``"clip"`` saturates actions to their bounds (actuator limits), ``"raise"``
             raises on any out-of-bounds action. NaN/inf always raise.
-        compile_raycast: ``torch.compile`` the ray-cast kernel (faster at large ``B`` after a few seconds of
-            compilation).
+        compile_raycast: ``torch.compile`` the ray-cast kernel: ``"auto"`` (default) when one step casts at
+            least :data:`AUTO_COMPILE_MIN_RAYS` rays (``B`` × scanning agents × ``n_rays``; the
+            measured crossover, ``docs/benchmarks.md``), ``True`` always, ``False`` never. Compiling
+            takes seconds (a one-line :class:`~torchrl_crowd.sim.compile.CompileNotice` says so); a
+            failed compilation falls back to the eager kernel with a warning.
         scan_done: cast the scans of agents whose episode is over (done, or padding) too. ``False``
             gives them ``max_range`` everywhere and casts only the rays of the agents still walking
             (eagerly: their number changes every step): a loop whose policy ignores finished agents,
             like the k-sample replay, saves their ray cast. The scans of the walking agents are the same.
         scenario_kwargs: options passed to the scenario's constructor when ``scenario`` is a name.
+        observation_mode: ``"nested"`` (default): ``(G, "observation")`` holds ``"state"`` ``[B, n, 6]``
+            and ``"scan"`` ``[B, n, R]``. ``"flat"``: ``(G, "observation")`` is one ``[B, n, D]`` tensor,
+            the 6 state entries then the ``R`` scan ranges (``D = 6 + R``; ``D = 6`` for a group
+            without scans), for generic multi-agent code (TorchRL's ``MultiAgentMLP``). The
+            library's own transforms and networks read the nested layout.
+        group_keys: TensorDict key of each group, ``{"humans": "agents"}`` to expose the humans under
+            the key TorchRL's multi-agent examples use; every other argument (``learning_groups``,
+            ``scans``) still names the groups ``"humans"`` / ``"robot"``. Default: the group names.
 
     Example:
         >>> env = CrowdEnv("circle_cross", num_envs=4, n_humans=5, robot=True, seed=0)
@@ -208,9 +266,11 @@ class CrowdEnv(EnvBase):
         learning_groups: Sequence[str] | None = None,
         scans: bool | Sequence[str] = True,
         out_of_bounds: str = "clip",
-        compile_raycast: bool = False,
+        compile_raycast: bool | str = "auto",
         scan_done: bool = True,
         scenario_kwargs: dict | None = None,
+        observation_mode: str = "nested",
+        group_keys: dict[str, str] | None = None,
     ):
         self.scenario = scenario_lib.get(scenario, **(scenario_kwargs or {}))
         num_envs, n_humans, n_rays = (_strict_int(name, value) for name, value in
@@ -238,12 +298,16 @@ class CrowdEnv(EnvBase):
             time_limit = float(time_limits.max())
         for name, val in (("max_range", max_range), ("dt", dt), ("time_limit", time_limit), ("radius", radius),
                           ("omega_max", omega_max), ("goal_tolerance", goal_tolerance)):
-            if not isinstance(val, (int, float)) or not math.isfinite(val) or val <= 0:
+            if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val) or val <= 0:
                 raise ValueError(f"{name} must be a positive finite number, got {val!r}")
+        # agents that overlap each other or a wall at their start would all collide at the first step
+        self.scenario.check_radius(float(radius), n_humans + int(robot), robot)
         if time_limit < dt:
             raise ValueError(f"time_limit={time_limit} s is shorter than one step dt={dt} s: no episode could run. "
                              f"Fix: time_limit >= dt.")
         for name, val in (("human_fov_deg", human_fov_deg), ("robot_fov_deg", robot_fov_deg)):
+            if isinstance(val, bool) or not isinstance(val, (int, float)):
+                raise ValueError(f"{name} must be a number of degrees in (0, 360], got {val!r} ({type(val).__name__})")
             if not (0 < val <= 360):
                 raise ValueError(f"{name} must be in (0, 360] degrees, got {val}")
         if on_done not in ON_DONE:
@@ -252,6 +316,7 @@ class CrowdEnv(EnvBase):
             raise ValueError(f"human_kinematics must be 'unicycle' or 'holonomic', got {human_kinematics!r}")
         if out_of_bounds not in ("clip", "raise"):
             raise ValueError(f"out_of_bounds must be 'clip' or 'raise', got {out_of_bounds!r}")
+        device = _check_device(device)
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         self.num_envs = num_envs
         self.n_humans = n_humans
@@ -264,6 +329,10 @@ class CrowdEnv(EnvBase):
         if unknown or not learning_groups:
             raise ValueError(f"learning_groups must be a non-empty subset of {self.group_names}, got {list(learning_groups)}")
         self.learning_groups = tuple(learning_groups)
+        if observation_mode not in OBSERVATION_MODES:
+            raise ValueError(f"observation_mode must be one of {OBSERVATION_MODES}, got {observation_mode!r}")
+        self.observation_mode = observation_mode
+        self.group_keys = _group_keys(group_keys, self.group_names)
         self.n_rays, self.max_range, self.dt, self.time_limit = n_rays, float(max_range), float(dt), float(time_limit)
         self.default_radius, self.omega_max, self.goal_tolerance = float(radius), float(omega_max), float(goal_tolerance)
         self.human_v_pref = _range(human_v_pref, "human_v_pref")
@@ -303,8 +372,18 @@ class CrowdEnv(EnvBase):
         self._is_robot = torch.zeros(self.n_agents, dtype=torch.bool, device=dev)
         if robot:
             self._is_robot[-1] = True
-        self._kernel = torch.compile(_cast_chunk, dynamic=False) if compile_raycast else None
-        self._chunk_rays = 1 << 30 if compile_raycast else 1 << 18
+        # what a crowd model checks its settings against on its first step (published in "world")
+        self._holonomic = ~self._is_robot & (human_kinematics == "holonomic")
+        self._fov_deg = torch.where(self._is_robot, self.robot_fov_deg, self.human_fov_deg).float()
+        self._max_range_column = torch.full((num_envs, 1), self.max_range, device=dev)
+        n_scanning = sum(self._slices[g].stop - self._slices[g].start for g in self.scan_groups)
+        self.rays_per_step = num_envs * n_scanning * n_rays
+        raycast = MaybeCompiled(_cast_chunk, "the ray cast", check_compile_choice("compile_raycast", compile_raycast),
+                                AUTO_COMPILE_MIN_RAYS)
+        self.compiles_raycast = self.scans and raycast.uses_compiled(self.rays_per_step)
+        # The compiled kernel takes the whole batch at once; eager chunks keep temporaries cache-sized.
+        self._kernel = functools.partial(raycast, self.rays_per_step) if self.compiles_raycast else None
+        self._chunk_rays = 1 << 30 if self.compiles_raycast else 1 << 18
         self._rng = torch.Generator(device=dev)
         self._set_seed(seed)
 
@@ -319,19 +398,22 @@ class CrowdEnv(EnvBase):
     def _make_specs(self) -> None:
         B, dev = self.num_envs, self.device
         sizes = {"humans": self.n_humans, "robot": 1}
-        obs = {g: group_observation_spec(B, sizes[g], self.n_rays, self.max_range, g in self.scan_groups, dev)
+        key = self.group_keys
+        flat = self.observation_mode == "flat"
+        obs = {key[g]: group_observation_spec(B, sizes[g], self.n_rays, self.max_range, g in self.scan_groups, dev,
+                                              flat=flat)
                for g in self.group_names}
         obs["world"] = world_spec(B, self.n_agents, self.n_walls, dev)
         self.observation_spec = Composite(obs, shape=(B,), device=dev)
         holonomic = {"humans": self.human_kinematics == "holonomic", "robot": False}
-        self.action_spec = Composite({g: group_action_spec(B, sizes[g], holonomic[g], dev) for g in self.group_names},
+        self.action_spec = Composite({key[g]: group_action_spec(B, sizes[g], holonomic[g], dev) for g in self.group_names},
                                      shape=(B,), device=dev)
         from torchrl.data import Unbounded
 
         self.reward_spec = Composite(
-            {g: Composite(reward=Unbounded(shape=(B, sizes[g], 1), device=dev), shape=(B, sizes[g]), device=dev)
+            {key[g]: Composite(reward=Unbounded(shape=(B, sizes[g], 1), device=dev), shape=(B, sizes[g]), device=dev)
              for g in self.group_names}, shape=(B,), device=dev)
-        self.done_spec = done_spec(B, {g: sizes[g] for g in self.group_names}, dev)
+        self.done_spec = done_spec(B, {key[g]: sizes[g] for g in self.group_names}, dev)
 
     def _allocate_state(self) -> None:
         B, A, dev = self.num_envs, self.n_agents, self.device
@@ -417,8 +499,9 @@ class CrowdEnv(EnvBase):
         """Reads the groups' actions and returns ``(speed [B, A], turn_rate [B, A], holo_velocity [B, A, 2])``."""
         B, A = self.num_envs, self.n_agents
         actions = []
-        for group in self.group_names:
-            n = self.n_humans if group == "humans" else 1
+        for name in self.group_names:
+            n = self.n_humans if name == "humans" else 1
+            group = self.group_keys[name]  # the TensorDict key of the group
             action = tensordict.get((group, "action"), None)
             if action is None:
                 raise KeyError(f"missing action ({group!r}, 'action'): expected a [{B}, {n}, 2] tensor")
@@ -455,7 +538,7 @@ class CrowdEnv(EnvBase):
         yet: it writes ``"_step"`` (and ``"_neg_step"`` next to every done key, group ones included);
         the envs left out keep their state and read zero reward.
         """
-        for group in self.group_names:  # group-level bookkeeping of the rollout, not inputs
+        for group in self.group_keys.values():  # group-level bookkeeping of the rollout, not inputs
             for key in ("_step", "_neg_step"):
                 tensordict.pop((group, key), None)
         partial = tensordict.get("_step", None)
@@ -473,6 +556,7 @@ class CrowdEnv(EnvBase):
 
     def _advance(self, tensordict: TensorDictBase) -> TensorDictBase:
         speed, turn, holo = self._actions_to_motion(tensordict)
+        weights = self._reward_weights(tensordict)  # checked, like the actions, before any state moves
         moving = self._present & ~(self._terminated | self._truncated)  # [B, A] agents still in their episode
         dist_before = torch.linalg.vector_norm(self._goal - self._pos, dim=-1)
 
@@ -483,15 +567,24 @@ class CrowdEnv(EnvBase):
             pos, heading, vel = pos.clone(), heading.clone(), vel.clone()
             pos[:, h], heading[:, h], vel[:, h] = hp, hh, hv
         m2 = moving.unsqueeze(-1)
-        self._pos = torch.where(m2, pos, self._pos)
+        start = self._pos
+        pos = torch.where(m2, pos, start)
+        vel = torch.where(m2, vel, torch.zeros_like(vel))
+        # collisions are tested along the whole straight move of the step (swept discs), so no step
+        # length lets an agent pass through a wall or another agent unflagged. An agent touching a
+        # wall stops at the contact point; steps without contact keep their end position as is.
+        hit_wall, wall_fraction = swept_disc_segment_contact(start, pos, self._radius, self._walls)
+        stopped = moving & hit_wall
+        pos = torch.where(stopped.unsqueeze(-1), start + wall_fraction.unsqueeze(-1) * (pos - start), pos)
+        vel = torch.where(stopped.unsqueeze(-1), wall_fraction.unsqueeze(-1) * vel, vel)
+        self._pos, self._vel = pos, vel
         self._heading = torch.where(moving, heading, self._heading)
-        self._vel = torch.where(m2, vel, torch.zeros_like(vel))
         self._steps = self._steps + 1
 
-        # collisions: with present obstacles (active agents) and walls
-        surface = pairwise_surface_distance(self._pos, self._radius, self._active)
-        hit_agent = (surface < 0).any(-1)
-        hit_wall = disc_segment_overlap(self._pos, self._radius, self._walls)
+        # collisions: with present obstacles (active agents, closest approach during the step) and walls
+        contact, surface = swept_disc_contacts(start, self._pos, self._radius, self._active,
+                                               torch.where(stopped, wall_fraction, torch.ones_like(wall_fraction)))
+        hit_agent = contact.any(-1)
         collided = moving & (hit_agent | hit_wall)
         dist_after = torch.linalg.vector_norm(self._goal - self._pos, dim=-1)
         reached = moving & ~collided & (dist_after < self.goal_tolerance)
@@ -499,7 +592,7 @@ class CrowdEnv(EnvBase):
 
         min_sep = surface.amin(-1).clamp_max(self.max_range)
         self._event_reward = self._reward_terms(collided, reached, dist_before - dist_after, min_sep, moving,
-                                                self._reward_weights(tensordict))
+                                                weights)
         self._min_sep = min_sep
 
         # episode bookkeeping
@@ -523,16 +616,16 @@ class CrowdEnv(EnvBase):
         B, K = self.num_envs, len(self.reward_weight_terms)
         found = {}
         for group in self.group_names:
-            value = tensordict.get((group, "condition", "reward_weights"), None)
+            value = tensordict.get((self.group_keys[group], "condition", "reward_weights"), None)
             if value is None:
                 continue
             n = self._slices[group].stop - self._slices[group].start
             if value.shape != (B, n, K):
                 raise ValueError(
-                    f"({group!r}, 'condition', 'reward_weights') must have shape [{B}, {n}, {K}] (one weight per group "
+                    f"({self.group_keys[group]!r}, 'condition', 'reward_weights') must have shape [{B}, {n}, {K}] (one weight per group "
                     f"of terms {[list(t) for t in self.reward_weight_terms]}), got {list(value.shape)}")
             if not bool(torch.isfinite(value).all()):
-                raise ValueError(f"({group!r}, 'condition', 'reward_weights') contains NaN or inf")
+                raise ValueError(f"({self.group_keys[group]!r}, 'condition', 'reward_weights') contains NaN or inf")
             found[group] = value.to(self.device, torch.float32)
         if not found:
             return None
@@ -639,6 +732,10 @@ class CrowdEnv(EnvBase):
             obs = {"state": state[:, s]}
             if scans is not None and group in self.scan_groups:
                 obs["scan"] = scans[:, self._scan_slices[group]]
+            if self.observation_mode == "flat":  # [B, n, 6 + R]: state then scan
+                observation = torch.cat(tuple(obs.values()), dim=-1) if len(obs) > 1 else obs["state"]
+            else:
+                observation = _td(obs, (B, n), dev)
             info = {
                 "reached_goal": self._reached[:, s, None], "collided": self._collided[:, s, None],
                 "active": self._active[:, s, None], "min_separation": self._min_sep[:, s, None],
@@ -647,12 +744,12 @@ class CrowdEnv(EnvBase):
                 "position": self._pos[:, s], "velocity": self._vel[:, s], "goal": self._goal[:, s],
                 "heading": self._heading[:, s, None],
             }
-            entries = {"observation": _td(obs, (B, n), dev), "info": _td(info, (B, n), dev),
+            entries = {"observation": observation, "info": _td(info, (B, n), dev),
                        "done": done[:, s, None], "terminated": self._terminated[:, s, None],
                        "truncated": self._truncated[:, s, None]}
             if include_reward:
                 entries["reward"] = reward[:, s, None]
-            out[group] = _td(entries, (B, n), dev)
+            out[self.group_keys[group]] = _td(entries, (B, n), dev)
         learners = torch.zeros(self.n_agents, dtype=torch.bool, device=dev)
         for group in self.learning_groups:
             learners[self._slices[group]] = True
@@ -665,7 +762,9 @@ class CrowdEnv(EnvBase):
              "radius": self._radius, "v_pref": self._v_pref, "omega_max": self._omega, "active": self._active,
              "done": done, "is_robot": self._is_robot.expand(B, -1), "walls": self._walls,
              "time": (self._steps.float() * self.dt).unsqueeze(-1),
-             "dt": torch.full((B, 1), self.dt, device=dev)},
+             "dt": torch.full((B, 1), self.dt, device=dev),
+             "holonomic": self._holonomic.expand(B, -1), "max_range": self._max_range_column,
+             "fov_deg": self._fov_deg.expand(B, -1)},
             (B,), dev,
         )
         out["done"], out["terminated"], out["truncated"] = root_done, root_done & ~root_trunc, root_trunc
@@ -676,10 +775,41 @@ class CrowdEnv(EnvBase):
         """Agent names per group, as TorchRL's multi-agent envs give them (``VmasEnv``, ``PettingZooWrapper``).
 
         ``{"humans": ["human_0", …, "human_{H-1}"], "robot": ["robot_0"]}`` (no ``"robot"`` when
-        ``robot=False``); the order is the agent order of each group's ``[B, n]`` batch.
+        ``robot=False``); the order is the agent order of each group's ``[B, n]`` batch. The keys
+        are the TensorDict keys of the groups (:attr:`group_keys`).
         """
         sizes = {"humans": self.n_humans, "robot": 1}
-        return {group: [f"{group.rstrip('s')}_{i}" for i in range(sizes[group])] for group in self.group_names}
+        return {self.group_keys[group]: [f"{group.rstrip('s')}_{i}" for i in range(sizes[group])]
+                for group in self.group_names}
+
+    @property
+    def max_steps(self) -> int:
+        """Steps after which an episode is truncated (``time_limit / dt``; the longest one with per-env limits)."""
+        steps = self._max_steps
+        return int(steps.max()) if isinstance(steps, torch.Tensor) else int(steps)
+
+    def render(self, mode: str = "rgb_array", env_index: int = 0, dpi: int = 80):
+        """Top-down picture of the current state of env ``env_index``: an ``[H, W, 3]`` uint8 array.
+
+        Drawn by :func:`torchrl_crowd.render.render_frame` (walls, the agents in the scene with their
+        headings, their goals); once every agent has left the scene (episode over) the agents are
+        drawn where they finished. ``dpi`` scales the frame (pixels = figure inches × dpi). Only
+        ``mode="rgb_array"`` exists: the env never opens a window.
+        """
+        if mode != "rgb_array":
+            raise ValueError(f"render(mode={mode!r}): only mode='rgb_array' is supported (returns an [H, W, 3] uint8 frame)")
+        index = _strict_int("env_index", env_index)
+        if not -self.num_envs <= index < self.num_envs:
+            raise IndexError(f"env_index={env_index} is out of range for num_envs={self.num_envs}")
+        from ..render import render_frame
+
+        active = self._active[index]
+        shown = active if bool(active.any()) else self._present[index]
+        world = {"position": self._pos[index], "heading": self._heading[index], "goal": self._goal[index],
+                 "radius": self._radius[index], "walls": self._walls[index], "active": shown,
+                 "is_robot": self._is_robot, "dt": torch.full((1,), self.dt, device=self.device)}
+        pose = TensorDict({"world": world}, batch_size=[]).unsqueeze(0)  # a [T = 1] rollout
+        return render_frame(pose, dpi=dpi, title=f"t = {float(self._steps[index]) * self.dt:.1f} s")
 
     def __repr__(self) -> str:
         return (f"CrowdEnv(scenario={self.scenario!r}, num_envs={self.num_envs}, n_humans={self.n_humans}, "

@@ -1,4 +1,4 @@
-"""Pure tensor functions on ``[B, A, …]``: geometry (ray casts, distances, overlaps) and kinematics."""
+"""Pure tensor functions on ``[B, A, …]``: geometry (ray casts, distances, overlaps, swept contacts) and kinematics."""
 from .geometry import (
     cast_rays,
     disc_overlaps,
@@ -6,6 +6,10 @@ from .geometry import (
     pairwise_surface_distance,
     point_segment_distance,
     ray_offsets,
+    segment_segment_distance,
+    swept_disc_contacts,
+    swept_disc_segment_contact,
+    swept_pairwise_surface_distance,
     wrap_angle,
 )
 from .kinematics import holonomic_step, unicycle_step
@@ -17,6 +21,10 @@ __all__ = [
     "pairwise_surface_distance",
     "point_segment_distance",
     "ray_offsets",
+    "segment_segment_distance",
+    "swept_disc_contacts",
+    "swept_disc_segment_contact",
+    "swept_pairwise_surface_distance",
     "wrap_angle",
     "holonomic_step",
     "unicycle_step",

@@ -1,6 +1,8 @@
 """Pure tensor geometry: ray casting against discs and wall segments, distances, overlaps.
 
-Every function is batched over leading dims and device-agnostic. The ray cast keeps only
+Every function is batched over leading dims and device-agnostic. The swept tests treat a step as
+the straight move from the agent's start to its end position (what both kinematic models do
+within one step), so contacts are found at any step length, not only where the step ends. The ray cast keeps only
 ``[chunk, A, R]`` temporaries alive: objects are visited one at a time with a running minimum
 (never a ``[B, A, objects, R]`` intermediate), and the env batch is processed in chunks small
 enough to stay in cache.
@@ -18,6 +20,10 @@ __all__ = [
     "disc_segment_overlap",
     "pairwise_surface_distance",
     "disc_overlaps",
+    "segment_segment_distance",
+    "swept_disc_segment_contact",
+    "swept_pairwise_surface_distance",
+    "swept_disc_contacts",
     "wrap_angle",
 ]
 
@@ -204,3 +210,220 @@ def pairwise_surface_distance(centers: torch.Tensor, radii: torch.Tensor, presen
 def disc_overlaps(centers: torch.Tensor, radii: torch.Tensor, present: torch.Tensor) -> torch.Tensor:
     """Whether each present disc overlaps another present disc: ``[B, A]`` bool (symmetric)."""
     return (pairwise_surface_distance(centers, radii, present) < 0).any(-1)
+
+
+#: slack (m) added to the cheap bounds that select the agents and pairs given the exact swept test
+SWEEP_SLACK = 1e-3
+
+
+def _cross(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """z-component of the 2-D cross product ``a × b`` over the last dim: ``[..., 2] → [...]``."""
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+
+def _point_to_segment(points: torch.Tensor, start: torch.Tensor, edge: torch.Tensor) -> torch.Tensor:
+    """Distance from ``points`` to the segments ``start + u·edge, u ∈ [0, 1]`` (all ``[..., 2]``,
+    broadcast): ``[...]`` metres. A zero-length segment is its start point."""
+    rel = points - start
+    u = ((rel * edge).sum(-1) / (edge * edge).sum(-1).clamp_min(1e-12)).clamp(0.0, 1.0)
+    return torch.linalg.vector_norm(rel - u.unsqueeze(-1) * edge, dim=-1)
+
+
+def segment_segment_distance(starts: torch.Tensor, ends: torch.Tensor, segments: torch.Tensor) -> torch.Tensor:
+    """Distance between each agent's move (the segment ``start → end``) and each wall segment.
+
+    Args:
+        starts, ends: ``[B, A, 2]`` positions before and after the step, metres.
+        segments: ``[B, W, 2, 2]`` wall segments ``(start, end)``.
+
+    Returns:
+        ``[B, A, W]`` metres: 0 where the move crosses the wall, else the smallest of the four
+        endpoint-to-segment distances. The distance from ``ends`` is computed exactly as
+        :func:`point_segment_distance` does, so the result never exceeds it.
+    """
+    at_end = point_segment_distance(ends, segments)
+    at_start = point_segment_distance(starts, segments)
+    wall_a = segments[:, None, :, 0, :]  # [B, 1, W, 2]
+    wall_b = segments[:, None, :, 1, :]
+    move = (ends - starts).unsqueeze(2)  # [B, A, 1, 2]
+    origin = starts.unsqueeze(2)
+    from_a = _point_to_segment(wall_a, origin, move)  # wall endpoints to the move
+    from_b = _point_to_segment(wall_b, origin, move)
+    # proper crossing: each segment's endpoints strictly on both sides of the other's line
+    # (touching and collinear cases already read 0 through the endpoint distances)
+    wall_edge = wall_b - wall_a
+    side_a, side_b = _cross(move, wall_a - origin), _cross(move, wall_b - origin)
+    side_start, side_end = _cross(wall_edge, origin - wall_a), _cross(wall_edge, ends.unsqueeze(2) - wall_a)
+    crosses = (side_a * side_b < 0) & (side_start * side_end < 0)
+    closest = torch.minimum(torch.minimum(at_end, at_start), torch.minimum(from_a, from_b))
+    return torch.where(crosses, torch.zeros_like(closest), closest)
+
+
+def _first_wall_contact(
+    starts: torch.Tensor, ends: torch.Tensor, radii: torch.Tensor, segments: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Exact swept disc–segment test of every agent against every wall (shapes of
+    :func:`swept_disc_segment_contact`): ``(touching [B, A] bool, fraction [B, A])``, the fraction
+    ``+inf`` where no wall is touched."""
+    radius = radii.unsqueeze(-1)  # [B, A, 1]
+    touching = segment_segment_distance(starts, ends, segments) < radius  # [B, A, W]
+    move = (ends - starts).unsqueeze(2)  # [B, A, 1, 2]
+    wall_a = segments[:, None, :, 0, :]  # [B, 1, W, 2]
+    wall_edge = segments[:, None, :, 1, :] - wall_a
+    length = torch.linalg.vector_norm(wall_edge, dim=-1)  # [B, 1, W]
+    tangent = wall_edge / length.clamp_min(1e-12).unsqueeze(-1)
+    rel = starts.unsqueeze(2) - wall_a  # [B, A, W, 2]
+    # the flat sides of the capsule around the wall: |h(t)| = r with the foot point on the wall
+    h0, h_rate = _cross(tangent, rel), _cross(tangent, move)
+    along0, along_rate = (rel * tangent).sum(-1), (move * tangent).sum(-1)
+    closing = -torch.where(h0 >= 0, 1.0, -1.0) * h_rate  # > 0 when moving towards the wall's line
+    t_side = (h0.abs() - radius) / torch.where(closing > 0, closing, 1.0)
+    foot = along0 + t_side * along_rate
+    on_wall = (foot >= 0) & (foot <= length) & (length > 1e-9)
+    t_first = torch.where((closing > 0) & (h0.abs() >= radius) & on_wall & (t_side <= 1), t_side, math.inf)
+    already = (h0.abs() < radius) & (along0 >= 0) & (along0 <= length) & (length > 1e-9)
+    t_first = torch.where(already, torch.zeros_like(t_first), t_first)
+    # the round caps: |start + t·move − endpoint| = r, the smaller root
+    speed2 = (move * move).sum(-1)
+    for endpoint in (wall_a, wall_a + wall_edge):
+        offset = starts.unsqueeze(2) - endpoint
+        half_b = (offset * move).sum(-1)
+        c = (offset * offset).sum(-1) - radius * radius
+        disc = half_b * half_b - speed2 * c
+        root = c / (torch.sqrt(disc.clamp_min(0.0)) - half_b).clamp_min(1e-30)  # = (−b − √disc)/a, stable
+        t_cap = torch.where((c > 0) & (half_b < 0) & (disc >= 0) & (root <= 1), root, math.inf)
+        t_first = torch.minimum(t_first, torch.where(c <= 0, torch.zeros_like(t_cap), t_cap))
+    # a wall passed closer than r for which rounding found no root is grazed, not crossed: keep the end
+    t_first = torch.where(touching, torch.where(torch.isfinite(t_first), t_first, 1.0), math.inf)
+    return touching.any(-1), t_first.amin(-1)
+
+
+def swept_disc_segment_contact(
+    starts: torch.Tensor, ends: torch.Tensor, radii: torch.Tensor, segments: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Continuous wall test: does a disc moving in a straight line touch a wall, and when first?
+
+    Args:
+        starts, ends: ``[B, A, 2]`` disc centres before and after the step, metres.
+        radii: ``[B, A]`` metres.
+        segments: ``[B, W, 2, 2]`` wall segments; ``W`` may be 0.
+
+    Returns:
+        ``(contact [B, A] bool, fraction [B, A] float)``. ``contact`` is true when the disc comes
+        closer than its radius to some wall anywhere along the move (always where
+        :func:`disc_segment_overlap` is true at ``ends``). ``fraction`` ``∈ [0, 1]`` is the part of
+        the move done at the first touch (distance = radius), so ``starts + fraction·(ends − starts)``
+        is the contact point, on the agent's side of every wall; 1 where there is no contact.
+
+    Only a moving disc whose end lies within radius + move length (+ :data:`SWEEP_SLACK`) of a
+    wall can touch one during the move; the exact test runs on those alone.
+    """
+    batch, n_agents = starts.shape[:2]
+    contact = torch.zeros(batch, n_agents, dtype=torch.bool, device=starts.device)
+    fraction = torch.ones(batch, n_agents, dtype=starts.dtype, device=starts.device)
+    if segments.shape[1] == 0:
+        return contact, fraction
+    at_end = point_segment_distance(ends, segments)  # [B, A, W]
+    reach = torch.linalg.vector_norm(ends - starts, dim=-1)  # [B, A] metres moved
+    radius = radii.unsqueeze(-1)
+    contact = (at_end < radius).any(-1)  # the end-of-step overlap, as disc_segment_overlap
+    # a disc that does not move is tested by its end overlap alone
+    near = (at_end < radius + reach.unsqueeze(-1) + SWEEP_SLACK).any(-1) & (reach > 0)
+    env_index, agent = near.nonzero(as_tuple=True)
+    if env_index.numel():
+        touching, first = _first_wall_contact(starts[env_index, agent].unsqueeze(1), ends[env_index, agent].unsqueeze(1),
+                                              radii[env_index, agent].unsqueeze(1), segments[env_index])
+        contact[env_index, agent] = contact[env_index, agent] | touching[:, 0]
+        fraction[env_index, agent] = torch.where(torch.isfinite(first[:, 0]), first[:, 0], 1.0).clamp(0.0, 1.0)
+    return contact, torch.where(contact, fraction, torch.ones_like(fraction))
+
+
+def _closest_approach(start_i, end_i, stop_i, start_j, end_j, stop_j) -> torch.Tensor:
+    """Smallest centre distance of two discs over a step (broadcast shapes, points ``[..., 2]``,
+    stop fractions ``[...]``): each moves straight from ``start`` to ``end`` during the part
+    ``stop`` of the step, then stays. The relative position is linear between the knots
+    ``0, min(stop), max(stop), 1``, so the minimum is a point-to-segment distance per piece."""
+    early, late = torch.minimum(stop_i, stop_j), torch.maximum(stop_i, stop_j)
+
+    def position(time, start, end, stop):
+        moved = start + (time / stop).unsqueeze(-1) * (end - start)
+        return torch.where((time >= stop).unsqueeze(-1), end, moved)  # stop = 0 reads ``end``
+
+    knots = [start_i - start_j,
+             position(early, start_i, end_i, stop_i) - position(early, start_j, end_j, stop_j),
+             position(late, start_i, end_i, stop_i) - position(late, start_j, end_j, stop_j),
+             end_i - end_j]
+    origin = torch.zeros_like(knots[0])
+    closest = torch.linalg.vector_norm(knots[0], dim=-1)
+    for before, after in zip(knots[:-1], knots[1:]):
+        closest = torch.minimum(closest, _point_to_segment(origin, before, after - before))
+    return closest
+
+
+def swept_pairwise_surface_distance(
+    starts: torch.Tensor,
+    ends: torch.Tensor,
+    radii: torch.Tensor,
+    present: torch.Tensor,
+    stop_fraction: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """Smallest surface-to-surface distance of every pair of discs during a step (closest approach).
+
+    Disc ``i`` moves in a straight line from ``starts[i]`` and reaches ``ends[i]`` at the part
+    ``stop_fraction[i]`` of the step, then stays there (a disc stopped by a wall).
+
+    Args:
+        starts, ends: ``[B, A, 2]`` metres; radii: ``[B, A]``; present: ``[B, A]`` bool.
+        stop_fraction: ``[B, A]`` in ``[0, 1]`` (default 1: every disc moves the whole step).
+
+    Returns:
+        ``[B, A, A]`` metres, symmetric, ``+inf`` on the diagonal and for pairs with an absent disc;
+        never above :func:`pairwise_surface_distance` at ``ends``. A pair that touches or passes
+        through each other during the step reads negative. Every pair is evaluated;
+        :func:`swept_disc_contacts` gives the same contacts at the cost of the close pairs only.
+    """
+    if stop_fraction is None:
+        stop_fraction = torch.ones_like(radii)
+    centre = _closest_approach(starts[:, :, None], ends[:, :, None], stop_fraction[:, :, None],
+                               starts[:, None], ends[:, None], stop_fraction[:, None])
+    swept = centre - radii[:, :, None] - radii[:, None, :]
+    swept = torch.minimum(swept, swept.transpose(1, 2))  # exact symmetry whatever the rounding
+    at_end = pairwise_surface_distance(ends, radii, present)  # +inf marks the pairs that do not count
+    return torch.where(torch.isinf(at_end), at_end, torch.minimum(at_end, swept))
+
+
+def swept_disc_contacts(
+    starts: torch.Tensor,
+    ends: torch.Tensor,
+    radii: torch.Tensor,
+    present: torch.Tensor,
+    stop_fraction: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Which pairs of discs touch during a step, and their surface distances at its end.
+
+    Same arguments as :func:`swept_pairwise_surface_distance`. A pair can only touch during the
+    step if its end distance is below the sum of the two move lengths (+ :data:`SWEEP_SLACK`);
+    the closest approach is computed for those pairs alone (pairs at rest keep the end test).
+
+    Returns:
+        ``(contact [B, A, A] bool, surface [B, A, A] metres)``: ``contact`` is symmetric, false on
+        the diagonal and for absent discs, true wherever ``surface < 0`` and wherever
+        :func:`swept_pairwise_surface_distance` is negative; ``surface`` is
+        :func:`pairwise_surface_distance` at ``ends``.
+    """
+    if stop_fraction is None:
+        stop_fraction = torch.ones_like(radii)
+    surface = pairwise_surface_distance(ends, radii, present)
+    contact = surface < 0
+    reach = torch.linalg.vector_norm(ends - starts, dim=-1)  # [B, A]
+    n = starts.shape[1]
+    upper = torch.ones(n, n, dtype=torch.bool, device=starts.device).triu(1)  # each pair once
+    both = reach[:, :, None] + reach[:, None, :]
+    close = (surface < both + SWEEP_SLACK) & (both > 0) & ~contact & upper  # +inf is never close
+    env_index, i, j = close.nonzero(as_tuple=True)
+    if env_index.numel():
+        centre = _closest_approach(starts[env_index, i], ends[env_index, i], stop_fraction[env_index, i],
+                                   starts[env_index, j], ends[env_index, j], stop_fraction[env_index, j])
+        touched = centre - radii[env_index, i] - radii[env_index, j] < 0
+        contact[env_index[touched], i[touched], j[touched]] = True
+    return contact | contact.transpose(1, 2), surface
