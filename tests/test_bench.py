@@ -52,3 +52,53 @@ def test_the_training_profile_labels_every_phase(tmp_path):
                  "train.update", "happo.actor_forward", "happo.actor_backward_step", "happo.critic_update"):
         assert phases[name] > 0, name
     assert "agent-transitions/s" in done.stdout
+
+
+def _bench_crowds():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_crowds_script", bench.benchmarks_dir() / "bench_crowds.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_bench_crowds_skips_a_peer_that_is_not_installed_and_says_so(monkeypatch, capsys):
+    script = _bench_crowds()
+    monkeypatch.setattr(script, "installed", lambda module: module != "pysocialforce")
+    monkeypatch.setattr(script, "jupedsim_step", lambda steps, dt: (1e-3, 1e-3))  # a stand-in peer
+    monkeypatch.setitem(script.PEERS, "JuPedSim SFM, dt 0.1", ("jupedsim", script.jupedsim_step, {"dt": 0.1}))
+    assert script.main(["--batch-sizes", "2", "--steps", "2", "--models", "sfm_c",
+                        "--peers", "PySocialForce", "JuPedSim SFM, dt 0.1"]) == 0
+    out = capsys.readouterr().out
+    assert "PySocialForce: not installed (module 'pysocialforce'); skipped" in out
+    assert "ours sfm_c    B=2" in out
+    assert "ratio ours sfm_c B=2 (full env step) / JuPedSim SFM, dt 0.1:" in out
+    assert "/ PySocialForce" not in out.split("not installed")[1]
+
+
+def test_the_default_env_compiles_the_ray_cast_where_it_pays_and_not_at_test_sizes():
+    import pytest
+
+    from torchrl_crowd.envs import CrowdEnv
+    from torchrl_crowd.envs.crowd_env import AUTO_COMPILE_MIN_RAYS
+
+    small = CrowdEnv("circle_cross", num_envs=16, n_humans=5, robot=True, seed=0)
+    assert small.rays_per_step == 16 * 6 * 720 < AUTO_COMPILE_MIN_RAYS and not small.compiles_raycast
+    large = CrowdEnv("circle_cross", num_envs=1024, n_humans=5, robot=True, seed=0)
+    assert large.compiles_raycast  # built only: compilation happens at the first step
+    robot_scans = CrowdEnv("circle_cross", num_envs=1024, n_humans=5, robot=True, seed=0, scans=["robot"])
+    assert robot_scans.rays_per_step == 1024 * 720 and robot_scans.compiles_raycast
+    assert not CrowdEnv("circle_cross", num_envs=1024, n_humans=5, seed=0, scans=False).compiles_raycast
+    assert not CrowdEnv("circle_cross", num_envs=1024, n_humans=5, seed=0, compile_raycast=False).compiles_raycast
+    with pytest.raises(ValueError, match="compile_raycast must be True, False or 'auto'"):
+        CrowdEnv("circle_cross", num_envs=4, compile_raycast="fast")
+
+
+def test_the_soak_benchmark_passes_a_short_run():
+    """benchmarks/soak.py on a few thousand env-steps: no non-finite value, flat memory, a PASS line."""
+    script = bench.benchmarks_dir() / bench.BENCHMARKS["soak"]
+    done = subprocess.run([sys.executable, str(script), "--steps", "400", "--num-envs", "8", "--n-rays", "90"],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    assert "PASS: non-finite values 0" in done.stdout

@@ -1,6 +1,6 @@
 """The speed benchmarks in ``benchmarks/``: their names, where they are and the malloc settings they run with.
 
-``torchrl-crowd bench [env|crowds|train|profile] [ARGS ...]`` (:mod:`torchrl_crowd._cli.bench`) runs
+``torchrl-crowd bench [env|crowds|train|profile|soak] [ARGS ...]`` (:mod:`torchrl_crowd._cli.bench`) runs
 one of them in a fresh interpreter.
 """
 from __future__ import annotations
@@ -12,7 +12,7 @@ __all__ = ["BENCHMARKS", "MALLOC_ENV", "benchmarks_dir"]
 
 #: benchmark name -> script in benchmarks/
 BENCHMARKS = {"env": "bench_env.py", "crowds": "bench_crowds.py", "train": "bench_train.py",
-              "profile": "profile_train.py"}
+              "profile": "profile_train.py", "soak": "soak.py"}
 
 #: malloc settings every benchmark runs with (see docs/benchmarks.md)
 MALLOC_ENV = {"MALLOC_MMAP_THRESHOLD_": "33554432", "MALLOC_TRIM_THRESHOLD_": "17179869184"}
