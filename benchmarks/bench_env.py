@@ -3,8 +3,9 @@
 Scene: circle_cross, 5 humans + robot, 720 rays per agent (humans 110°, robot 360°), 4 walls.
 Both envs are driven the same way: ``td = env.rand_step(td); td = step_mdp(td)``.
 
-Reports, per batch size B: env-steps/s and agent-steps/s of CrowdEnv eager, CrowdEnv with
-``compile_raycast=True`` (compile time reported apart), and VMAS (``torchrl.envs.VmasEnv`` on
+Reports, per batch size B: env-steps/s and agent-steps/s of CrowdEnv as a user gets it (the default
+``compile_raycast="auto"``), with ``compile_raycast=True`` and with ``compile_raycast=False`` (compile
+time reported apart; the default row says whether "auto" compiled), and VMAS (``torchrl.envs.VmasEnv`` on
 :class:`torchrl_crowd.envs.vmas_scenario.CircleCrossVmas`). Then memory at the largest B: the
 peak of torch allocations during one step against the bytes the step returns, the process
 high-water mark of that step, and resident-set growth over many steps. The LAST line is the
@@ -41,7 +42,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--n-rays", type=int, default=720)
     parser.add_argument("--seconds", type=float, default=1.5, help="target length of one timed window")
     parser.add_argument("--windows", type=int, default=3, help="timed windows per measurement; the median is reported")
-    parser.add_argument("--no-compile", action="store_true", help="skip CrowdEnv(compile_raycast=True)")
+    parser.add_argument("--no-compile", action="store_true",
+                        help="skip the compiling variants (compile_raycast=True, and the default where it compiles)")
     parser.add_argument("--no-vmas", action="store_true", help="skip the VMAS peer")
     parser.add_argument("--no-memory", action="store_true", help="skip the memory measurements")
     parser.add_argument("--memory-only", action="store_true", help="only the memory measurements (at the largest B)")
@@ -59,12 +61,14 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 # ----------------------------------------------------------------------------- envs
 
 
-def make_crowd_env(num_envs: int, n_rays: int, compile: bool):
+def make_crowd_env(num_envs: int, n_rays: int, compile: bool | str | None):
+    """CrowdEnv on the scene; ``compile=None`` leaves ``compile_raycast`` at its default."""
     from torchrl_crowd.envs import CrowdEnv
 
+    kwargs = {} if compile is None else {"compile_raycast": compile}
     return CrowdEnv(
         scenario="circle_cross", num_envs=num_envs, n_humans=N_HUMANS, robot=True, device="cpu", seed=0,
-        n_rays=n_rays, compile_raycast=compile,
+        n_rays=n_rays, **kwargs,
     )
 
 
@@ -218,21 +222,28 @@ def main(argv: list[str] | None = None) -> int:
     print(f"scene: circle_cross, {N_HUMANS} humans + robot, {args.n_rays} rays, rand_step + step_mdp", flush=True)
     results: dict = {"malloc": malloc, "n_rays": args.n_rays, "rates": {}, "compile_s": {}}
 
-    variants = [("CrowdEnv eager", False)] + ([] if args.no_compile else [("CrowdEnv compile", True)])
+    variants = [("CrowdEnv default", None), ("CrowdEnv eager", False)] + (
+        [] if args.no_compile else [("CrowdEnv compile", True)])
     for batch in [] if args.memory_only else args.batch_sizes:
-        for name, compiled in variants:
+        for name, choice in variants:
             start = time.perf_counter()
-            env = make_crowd_env(batch, args.n_rays, compiled)
+            env = make_crowd_env(batch, args.n_rays, choice)
+            compiled = env.compiles_raycast
+            if compiled and args.no_compile:
+                continue
+            results.setdefault("default_compiles", {})[batch] = compiled if choice is None else None
             episode_steps = int(round(env.time_limit / env.dt)) if hasattr(env, "time_limit") else 250
             if compiled:
                 # The first reset + steps trigger compilation (and any recompile for the shapes
                 # seen after a reset); their time is reported apart from the rate.
                 _run_steps(env, env.reset(), 3)
                 _run_steps(env, env.reset(), 3)
-                results["compile_s"][batch] = time.perf_counter() - start
+                results["compile_s"].setdefault(name, {})[batch] = time.perf_counter() - start
             rate = env_steps_per_second(env, args.seconds, args.windows, episode_steps)
             results["rates"].setdefault(name, {})[batch] = rate
-            extra = f"   (compile {results['compile_s'][batch]:.1f} s)" if compiled else ""
+            extra = f"   (compile {results['compile_s'][name][batch]:.1f} s)" if compiled else ""
+            if choice is None:
+                extra += f"   [auto: {'compiled' if compiled else 'eager'}, {env.rays_per_step:,} rays/step]"
             print(_row(name, batch, rate) + extra, flush=True)
             del env
         if not args.no_vmas:
@@ -244,8 +255,8 @@ def main(argv: list[str] | None = None) -> int:
 
     largest = max(args.batch_sizes)
     if not args.no_memory:
-        for name, compiled in variants:
-            env = make_crowd_env(largest, args.n_rays, compiled)
+        for name, choice in variants[1:]:  # the default is one of the other two
+            env = make_crowd_env(largest, args.n_rays, choice)
             episode_steps = int(round(env.time_limit / env.dt)) if hasattr(env, "time_limit") else 250
             memory = memory_report(env, args.memory_steps, episode_steps)
             results.setdefault("memory", {})[name] = memory
@@ -268,8 +279,13 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.memory_only:
         return 0
-    best = "CrowdEnv compile" if "CrowdEnv compile" in results["rates"] else "CrowdEnv eager"
-    ours = results["rates"][best][largest]
+    rates = results["rates"]
+    if "CrowdEnv compile" in rates and "CrowdEnv default" in rates:
+        default, compiled = rates["CrowdEnv default"][largest], rates["CrowdEnv compile"][largest]
+        print(f"ratio CrowdEnv compile_raycast=True / default at B={largest}: {compiled / default:.2f}x "
+              f"({compiled:,.0f} vs {default:,.0f} env-steps/s)")
+    best = "CrowdEnv compile" if "CrowdEnv compile" in rates else "CrowdEnv eager"
+    ours = rates[best][largest]
     if args.no_vmas:
         print(f"{best} at B={largest}: {ours:,.0f} env-steps/s (VMAS skipped, no ratio)")
     else:

@@ -175,3 +175,95 @@ def test_orca_crowd_in_the_env_reaches_goals_without_collisions():
             break
     assert not bool(collided.any())
     assert reached.float().mean() >= 0.95
+
+
+def _random_scenes(batch, n_agents, seed, is_robot=None):
+    """Random crowded scenes in a walled room: overlaps, infeasible programs and covered walls occur."""
+    gen = torch.Generator().manual_seed(seed)
+    position = torch.rand(batch, n_agents, 2, generator=gen) * torch.tensor([3.4, 5.0]) - torch.tensor([1.7, 2.5])
+    goal = torch.rand(batch, n_agents, 2, generator=gen) * 4 - 2
+    velocity = torch.randn(batch, n_agents, 2, generator=gen) * 0.6
+    heading = torch.rand(batch, n_agents, generator=gen) * 6.2 - 3.1
+    radius = 0.2 + 0.15 * torch.rand(batch, n_agents, generator=gen)
+    v_pref = 0.8 + 0.5 * torch.rand(batch, n_agents, generator=gen)
+    active = torch.rand(batch, n_agents, generator=gen) > 0.1
+    corners = torch.tensor([[-1.85, -2.8], [1.85, -2.8], [1.85, 2.8], [-1.85, 2.8]])
+    walls = torch.stack((corners, corners.roll(-1, 0)), 1).expand(batch, 4, 2, 2)
+    return world_tensordict(position, goal, velocity=velocity, heading=heading, radius=radius, v_pref=v_pref,
+                            walls=walls, active=active, is_robot=is_robot)
+
+
+@pytest.mark.parametrize("kinematics", ["unicycle", "holonomic"])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_batched_solver_matches_the_reference_formulation_on_random_scenes(kinematics, seed):
+    """Every agent through every step with masks == RVO2's control flow on the violating agents only."""
+    from _orca_reference import ORCA as ReferenceORCA
+
+    td = _random_scenes(256, 7, seed)
+    world = td["world"]
+    ours = ORCA(kinematics=kinematics, compile_solver=False)
+    reference = ReferenceORCA(kinematics=kinematics)
+    velocity, expected_velocity = ours.desired_velocity(world, 7), reference.desired_velocity(world, 7)
+    # the scenes exercise the 3-D fallback (infeasible 2-D programs) on a sizeable share of agents
+    point, direction, valid = reference._constraints
+    from _orca_reference import linear_program_2 as reference_lp2
+
+    _, fail = reference_lp2(point, direction, valid, world["v_pref"].reshape(-1),
+                            torch.zeros(point.shape[0], 2), False)
+    assert (fail < point.shape[1]).float().mean() > 0.02
+    torch.testing.assert_close(velocity, expected_velocity, atol=1e-5, rtol=1e-5)
+    action = ours(td.clone())["humans", "action"]
+    expected_action = reference(td.clone())["humans", "action"]
+    same = ((action - expected_action).abs() <= 1e-5).all(-1)
+    assert same.float().mean() >= 0.995
+    if kinematics == "unicycle" and not bool(same.all()):
+        # Elsewhere float rounding decided a tie or a degenerate speed interval (a human exactly on
+        # the corner of two half-planes): our choice tracks the ORCA velocity at least as well.
+        def tracking_error(act):
+            speed = act[..., 0] * world["v_pref"]
+            heading = world["heading"] + act[..., 1] * world["omega_max"] * world["dt"]
+            produced = speed.unsqueeze(-1) * torch.stack((heading.cos(), heading.sin()), -1)
+            return (produced - velocity).norm(dim=-1)[~same]
+
+        assert bool((tracking_error(action) <= tracking_error(expected_action) + 1e-4).all())
+    else:
+        assert bool(same.all())
+
+
+def test_small_batches_stay_eager_and_bad_compile_choice_raises():
+    from torchrl_crowd.crowds.orca import AUTO_COMPILE_MIN_HUMANS
+
+    model = ORCA()
+    assert model.compile_solver == "auto"
+    assert not model._main.uses_compiled(64 * 5)
+    assert model._main.uses_compiled(AUTO_COMPILE_MIN_HUMANS)
+    assert not ORCA(compile_solver=False)._main.uses_compiled(10**9)
+    with pytest.raises(ValueError, match="compile_solver must be True, False or 'auto'"):
+        ORCA(compile_solver="always")
+
+
+@pytest.mark.slow
+def test_compiled_solver_matches_the_eager_one():
+    td = _random_scenes(64, 6, 3)
+    eager = ORCA(compile_solver=False)(td.clone())["humans", "action"]
+    with pytest.warns(UserWarning, match="compiling the ORCA solver"):
+        compiled = ORCA(compile_solver=True)(td.clone())["humans", "action"]
+    # the compiler may fuse and reorder float operations: a few ulps, and rare flips of a tie
+    close = ((compiled - eager).abs() <= 1e-4).all(-1)
+    assert close.float().mean() >= 0.99, (compiled - eager).abs().max()
+
+
+def test_a_failed_compilation_falls_back_to_the_eager_solver_with_a_warning(monkeypatch):
+    def broken_compile(fn, **kwargs):
+        def compiled(*args, **kw):
+            raise RuntimeError("backend exploded")
+        return compiled
+
+    monkeypatch.setattr(torch, "compile", broken_compile)
+    td = _random_scenes(8, 5, 4)
+    expected = ORCA(compile_solver=False)(td.clone())["humans", "action"]
+    model = ORCA(compile_solver=True)
+    with pytest.warns(RuntimeWarning, match="torch.compile of the ORCA solver failed .*backend exploded"):
+        action = model(td.clone())["humans", "action"]
+    torch.testing.assert_close(action, expected)
+    assert model._main.failed and not model._main.uses_compiled(10**9)

@@ -76,6 +76,7 @@ class PTORCA(ORCA):
         time_horizon_obst: s, wall horizon shared by all personalities.
         seed: seed of the personality draws.
         kinematics: ``"unicycle"`` or ``"holonomic"`` humans.
+        compile_solver: ``"auto"``, ``True`` or ``False``, as for :class:`~torchrl_crowd.crowds.ORCA`.
 
     Attributes:
         personality_index: ``[B, H]`` long, the current personality of each human (index into
@@ -89,8 +90,10 @@ class PTORCA(ORCA):
         time_horizon_obst: float = 5.0,
         seed: int = 0,
         kinematics: str = "unicycle",
+        compile_solver: bool | str = "auto",
     ) -> None:
-        super().__init__(time_horizon_obst=time_horizon_obst, safety_space=0.0, kinematics=kinematics)
+        super().__init__(time_horizon_obst=time_horizon_obst, safety_space=0.0, kinematics=kinematics,
+                         compile_solver=compile_solver)
         self.in_keys = [*self.in_keys, ("world", "time")]  # episode starts trigger new draws
         self.table = _check_table(PERSONALITIES if table is None else table)
         self.personality_names = list(self.table)
