@@ -64,7 +64,7 @@ class Field:
     """One recipe key: its type, default and admissible values.
 
     Args:
-        kind: one of ``"int"``, ``"float"``, ``"str"``, ``"bool"``, ``"int_list"``, ``"float_list"``,
+        kind: one of ``"int"``, ``"float"``, ``"str"``, ``"bool"``, ``"bool_or_auto"``, ``"int_list"``, ``"float_list"``,
             ``"str_list"``, ``"mapping"`` (a free mapping handed to a constructor that validates it).
         default: the value used when the recipe does not set the key.
         doc: one line saying what the key holds (shown in errors and in docs).
@@ -126,7 +126,11 @@ SCHEMA: dict[str, Any] = {
         "time_limit": Field("float", 25.0, "episode time limit in seconds", minimum=0.0, exclusive_minimum=True),
         "on_done": Field("str", "leave", "what a finished agent does", choices=("leave", "stop", "new_goal")),
         "human_kinematics": Field("str", "unicycle", "human motion model", choices=("unicycle", "holonomic")),
-        "compile_raycast": Field("bool", False, "torch.compile the ray cast (faster at large num_envs after seconds of compiling)"),
+        "compile_raycast": Field(
+            "bool_or_auto", "auto",
+            "torch.compile the ray cast: true, false, or auto (compile where a step casts enough rays to pay, "
+            "see CrowdEnv; eager with a warning if compiling fails)",
+        ),
         "human_time_penalty": Field(
             "float", 0.0, "time cost c_t per second of every walking human step (r -= c_t*dt; not in the paper, "
             "whose r_main has no time cost beyond the discount): 0 keeps the paper's reward", minimum=0.0,
@@ -335,6 +339,10 @@ def _coerce(path: str, field: Field, value: Any) -> Any:
     if kind == "bool":
         if not isinstance(value, bool):
             raise fail("true or false")
+        out = value
+    elif kind == "bool_or_auto":
+        if not (isinstance(value, bool) or value == "auto"):
+            raise fail("true, false or auto")
         out = value
     elif kind == "int":
         if isinstance(value, bool) or not isinstance(value, int):
