@@ -260,3 +260,11 @@ def test_episode_return_constraint_compares_measured_returns(tmp_path):
         assert float(row["v_main"]) == pytest.approx(float(row["episode_return"]), rel=1e-5)
         lam = min(max(lam + 0.5 * (0.9 * j_star - float(row["episode_return"])), 0.0), 100.0)
         assert float(row["lambda"]) == pytest.approx(lam, rel=1e-4, abs=1e-6)
+
+
+def test_an_env_setting_refused_at_build_time_writes_nothing(tmp_path):
+    """env.kwargs are only judged by CrowdEnv itself: the run fails before recipe.yaml or a directory is left."""
+    out = tmp_path / "run"
+    with pytest.raises(RecipeError, match="env.kwargs.*bogus"):
+        train(load_recipe(RECIPES / "smoke.yaml", TINY + ["env.kwargs={bogus: 1}"]), out, echo=_quiet)
+    assert not out.exists()

@@ -804,8 +804,17 @@ def train(recipe: Recipe, out_dir: str | Path, resume: bool = False,
     if resume and not ((checkpoints / "last.pt").is_file() or any(checkpoints.glob("iter_*.pt"))):
         raise CheckpointError(f"--resume: no checkpoint at {checkpoints / 'last.pt'}. Fix: drop --resume to start "
                               f"a new run, or give --out the directory of the run to continue.")
-    with RunLock(out_dir), StopSignals(echo) as stop:
-        return _train(recipe, out_dir, resume, echo, on_iteration, stop)
+    created = not out_dir.exists()
+    try:
+        with RunLock(out_dir), StopSignals(echo) as stop:
+            return _train(recipe, out_dir, resume, echo, on_iteration, stop)
+    except BaseException:
+        # a run refused before its first write (a bad env or crowd setting) leaves no empty directory behind
+        if created and out_dir.is_dir() and not any(p.is_file() for p in out_dir.rglob("*")):
+            for folder in sorted((p for p in out_dir.rglob("*") if p.is_dir()), key=lambda p: -len(p.parts)):
+                folder.rmdir()
+            out_dir.rmdir()
+        raise
 
 
 def _train(recipe: Recipe, out_dir: Path, resume: bool, echo: Callable[[str], None],
@@ -813,14 +822,14 @@ def _train(recipe: Recipe, out_dir: Path, resume: bool, echo: Callable[[str], No
     checkpointer = Checkpointer(out_dir / "checkpoints", every=recipe.checkpoint.every, keep=recipe.checkpoint.keep)
     for orphan in checkpointer.remove_orphans():  # we hold the directory's lock: nobody else writes them
         echo(f"removed {orphan}, a temporary file of an interrupted write")
-    saved = _open_run_directory(recipe, out_dir, checkpointer, resume)
-
     device = torch.device(recipe.run.device)
     if recipe.run.threads:
         torch.set_num_threads(recipe.run.threads)
     seed = recipe.run.seed
     torch.manual_seed(seed)
+    # built before anything is written: an env or crowd the recipe check could not judge fails here
     learner = LEARNERS[recipe.run.learner](recipe, device, seed)
+    saved = _open_run_directory(recipe, out_dir, checkpointer, resume)
 
     num_envs, steps = recipe.env.num_envs, recipe.collector.rollout_steps
     frames_per_batch = num_envs * steps
