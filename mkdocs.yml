@@ -78,8 +78,10 @@ nav:
       - Custom room: scenarios/room.md
       - Replay: scenarios/replay.md
   - Crowd models: crowds.md
+  - SPDiff, the data-driven crowd: spdiff.md
   - Method: method.md
   - Training: training.md
+  - Scaling out: scaling.md
   - Model zoo: zoo.md
   - Robot navigation: robots.md
   - On a real robot: real_robot.md

@@ -169,8 +169,10 @@ def test_schema_defaults_are_admissible():
     # A recipe that omits a key gets its default: each default must pass its own field's check.
     recipe = load_recipe_dict({})
     for path in schema_keys():
-        section, key = path.split(".")
-        assert recipe.get(path) == SCHEMA[section][key].default
+        field = SCHEMA
+        for part in path.split("."):  # sections may nest (collector.ray.address)
+            field = field[part]
+        assert recipe.get(path) == field.default
     assert load_recipe_dict(yaml.safe_load(recipe.to_yaml())).to_dict() == recipe.to_dict()
 
 

@@ -74,14 +74,18 @@ DEFAULT_RECIPE: dict[str, Any] = {
         "verbose": False,
     },
     # num_threads: torch threads of the replay loop (1: on a machine whose cores are busy, more threads
-    # make small ops many times slower); fast: stop each run at its last real arrival, scan walking humans only
+    # make small ops many times slower); fast: stop each run at its last real arrival, scan walking humans only;
+    # workers: processes the models are split over (each model's replay is seeded alike: the same table)
     "replay": {"samples": 20, "sim_dt": 0.1, "goal_tolerance": 0.1, "seed": 0, "device": "cpu", "env": {},
-               "num_threads": 1, "fast": True},
+               "num_threads": 1, "fast": True, "workers": 1},
     # learned_kwargs: LearnedCrowd.load options of every learned crowd. sample=False takes the policy's
     # deterministic action (the median of its squashed Gaussian): sampling the training noise at every
     # step walks the humans 8-11 % slower (docs/evaluation.md); sample=true is the old protocol.
     "models": {"rule_based": ["sfm_a", "sfm_c", "orca", "pt_orca", "constant_velocity"],
-               "learned": [], "learned_glob": None, "learned_kwargs": {"sample": False}},
+               "learned": [], "learned_glob": None, "learned_kwargs": {"sample": False},
+               # data_driven: SPDiff zoo names ("spdiff/ucy") or checkpoint paths; data_driven_kwargs: SPDiff.load
+               # options (sampler, sample_steps, eta, kinematics, contact_guidance, contact_margin)
+               "data_driven": [], "data_driven_kwargs": {}},
     "metrics": {"bins": 20, "ranges": {"nn_dist": [0.0, 3.5], "winding": [-3.5, 3.5]}},
     "figures": {"episode": None, "samples": 20},
     "out": "runs/eval/table1",
@@ -319,7 +323,8 @@ def _project_root(recipe_path: Path) -> Path:
 
 
 #: recipe mappings whose keys are free (not checked against DEFAULT_RECIPE)
-_FREE_FORM = ("data.scenes", "data.columns", "replay.env", "metrics.ranges", "models.learned_kwargs")
+_FREE_FORM = ("data.scenes", "data.columns", "replay.env", "metrics.ranges", "models.learned_kwargs",
+              "models.data_driven_kwargs")
 
 
 def _merge(defaults: dict, user: Mapping, prefix: str = "") -> dict:
@@ -381,6 +386,10 @@ def load_eval_recipe(path: str | Path, overrides: Sequence[str] = ()) -> tuple[d
     for override in overrides:
         _apply_override(recipe, override)
     _check_data_keys(recipe, path)
+    workers = recipe["replay"]["workers"]
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"eval recipe: replay.workers must be an int >= 1 (processes the models are split over), "
+                         f"got {workers!r}; fix: replay.workers=1 evaluates in this process")
     return recipe, _project_root(path)
 
 
@@ -413,6 +422,18 @@ def _load_models(recipe: dict, root: Path, device) -> list[tuple[str, Any]]:
     models = []
     for name in recipe["models"]["rule_based"] or []:
         models.append((name, crowds.get(name)))
+    for entry in recipe["models"]["data_driven"] or []:  # SPDiff, trained on real walks
+        resolved = _resolve(root, entry)
+        target = str(resolved) if resolved.exists() else str(entry)
+        try:
+            model = crowds.SPDiff.load(target, device=device, **(recipe["models"]["data_driven_kwargs"] or {}))
+        except FileNotFoundError as error:
+            raise FileNotFoundError(f"eval: models.data_driven entry {entry!r} not found ({error})") from None
+        except TypeError as error:
+            raise ValueError(f"eval: models.data_driven_kwargs {recipe['models']['data_driven_kwargs']!r}: {error}; "
+                             "valid keys: sampler, sample_steps, eta, kinematics, seed, contact_guidance, "
+                             "contact_margin") from None
+        models.append((str(entry), model))
     explicit = list(recipe["models"]["learned"] or [])
     from_glob = []
     pattern = recipe["models"]["learned_glob"]
@@ -523,6 +544,25 @@ def _recipe_table(path: str) -> Any:
     return user.get("table") if isinstance(user, Mapping) else None
 
 
+def _evaluate_models(episodes: InteractionEpisodes, models: list[tuple[str, Any]], options: dict, workers: int):
+    """``(name, CrowdEvaluation)`` of every model, in order; with ``workers > 1`` the models are split over that
+    many spawned processes. Every replay is seeded by ``options["seed"]`` (and runs on ``options["num_threads"]``
+    threads), so the evaluations equal those of one process."""
+    if workers <= 1 or len(models) <= 1:
+        for name, model in models:
+            yield name, evaluate_crowd(episodes, model, name=name, **options)
+        return
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    threads = options["num_threads"] or torch.get_num_threads()
+    with ProcessPoolExecutor(min(workers, len(models)), mp_context=multiprocessing.get_context("spawn"),
+                             initializer=torch.set_num_threads, initargs=(threads,)) as pool:
+        futures = [(name, pool.submit(evaluate_crowd, episodes, model, name=name, **options)) for name, model in models]
+        for name, future in futures:
+            yield name, future.result()
+
+
 def run_eval(recipe_path: str | Path, overrides: Sequence[str] = (), out: str | Path | None = None) -> int:
     """Run an eval recipe (what ``torchrl-crowd eval RECIPE [--out DIR] [key.path=value ...]`` does).
 
@@ -575,11 +615,10 @@ def run_eval(recipe_path: str | Path, overrides: Sequence[str] = (), out: str | 
                 "winding_wasserstein": 0.0, "winding_intersection": 1.0, "sim_seconds": 0.0}
     rows, evaluations = [real_row], {}
     replay_cfg, metric_cfg = recipe["replay"], recipe["metrics"]
-    for name, model in models:
-        evaluation = evaluate_crowd(episodes, model, name=name, samples=replay_cfg["samples"], sim_dt=replay_cfg["sim_dt"],
-                                    device=device, seed=replay_cfg["seed"], goal_tolerance=replay_cfg["goal_tolerance"],
-                                    bins=metric_cfg["bins"], ranges=metric_cfg["ranges"], env_kwargs=replay_cfg["env"],
-                                    fast=replay_cfg["fast"], num_threads=replay_cfg["num_threads"])
+    options = dict(samples=replay_cfg["samples"], sim_dt=replay_cfg["sim_dt"], device=device, seed=replay_cfg["seed"],
+                   goal_tolerance=replay_cfg["goal_tolerance"], bins=metric_cfg["bins"], ranges=metric_cfg["ranges"],
+                   env_kwargs=replay_cfg["env"], fast=replay_cfg["fast"], num_threads=replay_cfg["num_threads"])
+    for name, evaluation in _evaluate_models(episodes, models, options, replay_cfg["workers"]):
         evaluations[name] = evaluation
         row = evaluation.row()
         rows.append(row)

@@ -54,6 +54,7 @@ DEFAULT_TABLE2_RECIPE: dict[str, Any] = {
     "seed": 0,                   # env seed (and torch seed) of every evaluation
     "device": "cpu",
     "threads": 1,                # torch intra-op threads (0: torch's default)
+    "workers": 1,                # processes the (robot, seed, scenario) evaluations are split over
     "sample": False,             # robots act with their Gaussian's mean (False) or sample it
     "missing": "error",          # a robot or crowd that does not exist: "error" or "skip"
     "reference": None,           # label(s) of the robot(s) tested against every other one
@@ -446,6 +447,7 @@ def evaluate_robots(
     sample: bool = False,
     root: str | os.PathLike | None = None,
     load_policy: Callable | None = None,
+    workers: int = 1,
 ) -> Table2Result:
     """Evaluate every robot in every scenario with fixed seeds (Table II).
 
@@ -466,6 +468,9 @@ def evaluate_robots(
         root: folder of relative crowd paths (default: the working directory).
         load_policy: ``(source, device=, sample=) -> policy`` (default
             :meth:`~torchrl_crowd.robots.RobotPolicy.load`); raises ``FileNotFoundError`` for a missing robot.
+        workers: processes the (robot, seed, scenario) evaluations are split over (spawned, each with this
+            process's torch thread count). Every evaluation seeds its env and torch with ``seed``, so the
+            summaries equal those of ``workers=1``; the lines reach ``progress`` in the same order.
 
     Returns:
         :class:`Table2Result`.
@@ -528,32 +533,65 @@ def evaluate_robots(
         raise RecipeError(f"{what}s: nothing left to evaluate, every {what} is missing ("
                           + ", ".join(s["name"] for s in skipped if s["kind"] == what)
                           + "). Fix: train / export them, or list existing ones.")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise RecipeError(f"workers: expected an int >= 1, got {workers!r}.")
+    # every (robot, seed, scenario) is an independent evaluation seeded with `seed`: any process gives the same summary
+    jobs = [(policy, entry, _crowd_target(entry["crowd"], root), num_envs, seed, device, episodes,
+             f"scenarios[{names.index(entry['name'])}] ({entry['name']}) with robot {label!r}")
+            for label, (_, policies) in loaded.items() for entry in available for policy in policies]
+    pool = None
+    if workers > 1 and len(jobs) > 1:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        pool = ProcessPoolExecutor(min(workers, len(jobs)), mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=torch.set_num_threads, initargs=(torch.get_num_threads(),))
+        pending = iter([pool.submit(_evaluate_cell, *job) for job in jobs])
+        outcomes = (future.result() for future in pending)
+    else:
+        outcomes = (_evaluate_cell(*job) for job in jobs)
     results: dict[str, RobotResult] = {}
-    for label, (sources, policies) in loaded.items():
-        robot_started = time.perf_counter()
-        result = RobotResult(label=label, sources=sources)
-        for entry in available:
-            result.summaries[entry["name"]] = []
-            for seed_index, policy in enumerate(policies):
-                tic = time.perf_counter()
-                try:
-                    env = policy.make_env(scenario=entry["scenario"], crowd=_crowd_target(entry["crowd"], root),
-                                          n_humans=entry["n_humans"], num_envs=num_envs, seed=seed, device=device)
-                except RecipeError as err:  # e.g. a learned crowd trained with other scan settings than the robot
-                    raise RecipeError(f"scenarios[{names.index(entry['name'])}] ({entry['name']}) with robot "
-                                      f"{label!r}: {err}") from None
-                torch.manual_seed(seed)  # a sampling crowd (or robot) draws from the global RNG
-                summary = evaluate_robot(env, policy, episodes)
-                env.close()
-                result.summaries[entry["name"]].append(summary)
-                tag = f" seed {seed_index + 1}/{len(policies)}" if len(policies) > 1 else ""
-                say(f"table2: {label:<20} {entry['name']:<18}{tag} SR {summary.success_rate:.3f} "
-                    f"({summary.successes}/{summary.episodes}), collision {summary.collision_rate:.3f}, "
-                    f"NT {summary.navigation_time_mean:.2f} s  [{time.perf_counter() - tic:.1f} s]")
-        result.seconds = time.perf_counter() - robot_started
-        results[label] = result
+    try:
+        for label, (sources, policies) in loaded.items():
+            robot_started = time.perf_counter()
+            result = RobotResult(label=label, sources=sources)
+            for entry in available:
+                result.summaries[entry["name"]] = []
+                for seed_index in range(len(policies)):
+                    summary, cell_seconds = next(outcomes)  # in the order of `jobs`
+                    _report_cell(say, result, label, entry, seed_index, len(policies), summary, cell_seconds)
+            result.seconds = time.perf_counter() - robot_started
+            results[label] = result
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
     return Table2Result(scenarios=available, robots=results, skipped=skipped, episodes=episodes, num_envs=num_envs,
                         seed=seed, references=references, seconds=time.perf_counter() - started)
+
+
+def _evaluate_cell(policy, entry: Mapping[str, Any], crowd, num_envs: int, seed: int, device, episodes: int,
+                   where: str) -> tuple[NavigationSummary, float]:
+    """One (robot, seed, scenario) of Table II: ``(summary, seconds)``; runs in this or a worker process."""
+    tic = time.perf_counter()
+    try:
+        env = policy.make_env(scenario=entry["scenario"], crowd=crowd, n_humans=entry["n_humans"], num_envs=num_envs,
+                              seed=seed, device=device)
+    except RecipeError as err:  # e.g. a learned crowd trained with other scan settings than the robot
+        raise RecipeError(f"{where}: {err}") from None
+    torch.manual_seed(seed)  # a sampling crowd (or robot) draws from the global RNG
+    summary = evaluate_robot(env, policy, episodes)
+    env.close()
+    return summary, time.perf_counter() - tic
+
+
+def _report_cell(say, result: RobotResult, label: str, entry: Mapping[str, Any], seed_index: int, n_seeds: int,
+                 summary: NavigationSummary, seconds: float) -> None:
+    """Record one evaluation in ``result`` and print its line."""
+    result.summaries[entry["name"]].append(summary)
+    tag = f" seed {seed_index + 1}/{n_seeds}" if n_seeds > 1 else ""
+    say(f"table2: {label:<20} {entry['name']:<18}{tag} SR {summary.success_rate:.3f} "
+        f"({summary.successes}/{summary.episodes}), collision {summary.collision_rate:.3f}, "
+        f"NT {summary.navigation_time_mean:.2f} s  [{seconds:.1f} s]")
 
 
 # ------------------------------------------------------------------------------- recipe
@@ -622,6 +660,7 @@ def validate_table2_recipe(user: Mapping[str, Any], root: str | os.PathLike | No
     _check_int(recipe, "num_envs", 1)
     _check_int(recipe, "seed", 0)
     _check_int(recipe, "threads", 0)
+    _check_int(recipe, "workers", 1)
     for key in ("out", "device"):
         if not isinstance(recipe[key], str) or not recipe[key]:
             raise RecipeError(f"{key}: expected a non-empty string, got {recipe[key]!r}.")
@@ -742,7 +781,7 @@ def run_table2(recipe: Mapping[str, Any], root: str | os.PathLike, out: str | os
                       else _resolve_source(root, value)) for label, value in recipe["robots"].items()}
     common = dict(episodes=recipe["episodes"], num_envs=recipe["num_envs"], seed=recipe["seed"],
                   device=recipe["device"], progress=progress, reference=recipe["reference"],
-                  missing=recipe["missing"], sample=recipe["sample"], root=root)
+                  missing=recipe["missing"], sample=recipe["sample"], root=root, workers=recipe["workers"])
     results = {"table2": evaluate_robots(robots, recipe["scenarios"], **common)}
     files = results["table2"].write(out, "table2")
     if recipe["robustness"]:

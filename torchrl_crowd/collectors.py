@@ -1,0 +1,189 @@
+"""Collection in worker processes or on a Ray cluster, through TorchRL's own collectors.
+
+``collector.kind`` picks who steps the training env:
+
+* ``rollout`` (default): the in-process ``env.step_and_maybe_reset`` loop of :func:`torchrl_crowd.train.collect`;
+* ``collector``: one in-process :class:`torchrl.collectors.Collector`;
+* ``multi_sync``: :class:`torchrl.collectors.MultiSyncCollector`, ``collector.num_workers`` processes on this
+  machine;
+* ``ray``: :class:`torchrl.collectors.distributed.RayCollector`, ``collector.num_workers`` Ray actors on a local
+  cluster (``collector.ray.address`` empty) or on the cluster at that address.
+
+With the two distributed kinds the ``env.num_envs`` envs are split evenly: worker ``w`` builds its own
+``[num_envs / num_workers]`` env (the crowd's env, or the robot's env with its crowd inside, zoo models included)
+from the recipe with :class:`WorkerEnv`, steps it with its own copy of the policy, and keeps its carried
+TensorDict, recurrent state (``rnn_hidden``) included, from one batch to the next. Before every batch the learner's
+current weights are sent to every worker. The batches of the workers are concatenated along the env dimension in
+worker order, so the learner sees ``[num_envs, rollout_steps]`` exactly as with the in-process loop.
+"""
+from __future__ import annotations
+
+import importlib.util
+import sys
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs.utils import ExplorationType
+
+from torchrl_crowd.recipes import Recipe, load_recipe_dict
+
+__all__ = ["DISTRIBUTED_KINDS", "WorkerEnv", "WorkerCollection", "make_worker_collection", "worker_seed",
+           "ray_available"]
+
+#: ``collector.kind`` values whose envs live outside the learner's process
+DISTRIBUTED_KINDS = ("multi_sync", "ray")
+
+
+def ray_available() -> bool:
+    """``True`` when ``import ray`` would succeed (``collector.kind=ray`` needs it)."""
+    return importlib.util.find_spec("ray") is not None
+
+
+def ignore_sigint() -> None:
+    """Run in each worker process: a Ctrl-C in the terminal reaches the whole process group, but only the
+    learner's process should act on it (it finishes the iteration, checkpoints, then shuts the workers down)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def worker_seed(seed: int, worker: int, start_iteration: int = 0) -> int:
+    """Seed of worker ``worker``'s env and sampling generator for a run of ``run.seed = seed``.
+
+    Worker 0 of a run that starts at iteration 0 uses ``seed`` itself (its env draws the same first scenes as
+    the in-process env of the same seed). A run resumed at iteration ``k`` > 0 draws fresh seeds, so its workers
+    do not replay the episodes they began with.
+    """
+    return seed + 10_007 * worker + 1_000_003 * start_iteration
+
+
+class WorkerEnv:
+    """Builds one worker's share of the training env from the recipe (picklable; called inside the worker).
+
+    Args:
+        recipe: the resolved recipe (``Recipe.to_dict()``).
+        worker: this worker's index ``w`` in ``[0, num_workers)``.
+        num_workers: number of workers; ``env.num_envs`` must be a multiple of it.
+        start_iteration: the iteration the run (re)starts at (see :func:`worker_seed`).
+
+    Calling it builds the env (``[num_envs / num_workers]``) on ``run.device`` and seeds the worker process's
+    global torch generator (which samples the policy's actions there) with the worker seed + 2.
+
+    >>> from torchrl_crowd.recipes import load_recipe
+    >>> recipe = load_recipe("smoke", ["collector.kind=multi_sync", "collector.num_workers=2"])
+    >>> env = WorkerEnv(recipe.to_dict(), worker=1, num_workers=2)()   # what worker 1 steps
+    >>> env.batch_size
+    torch.Size([16])
+    """
+
+    def __init__(self, recipe: dict[str, Any], worker: int, num_workers: int, start_iteration: int = 0) -> None:
+        self.recipe, self.worker, self.num_workers, self.start_iteration = recipe, worker, num_workers, start_iteration
+
+    @property
+    def seed(self) -> int:
+        return worker_seed(self.recipe["run"]["seed"], self.worker, self.start_iteration)
+
+    def __call__(self):
+        from torchrl_crowd.recipes import build_env, build_networks, build_robot_env
+
+        recipe = load_recipe_dict(self.recipe, source=f"collector worker {self.worker}")
+        num_envs = recipe.env.num_envs // self.num_workers
+        torch.manual_seed(self.seed + 2)  # the worker's action noise: distinct per worker, reproducible per seed
+        if recipe.run.learner == "robot":
+            return build_robot_env(recipe, num_envs=num_envs, seed=self.seed)
+        # the networks only lend their GRU primer; the policy itself comes from the learner
+        networks = build_networks(recipe, device=recipe.run.device)
+        return build_env(recipe, networks, num_envs=num_envs, seed=self.seed)
+
+
+class WorkerCollection:
+    """An iterator of ``[num_envs, rollout_steps]`` batches collected by a TorchRL multi-process collector.
+
+    Each ``next()`` first sends the current weights of ``policy`` (the learner's module) to every worker,
+    then waits for one batch per worker and concatenates them along the env dimension. The collector's own
+    bookkeeping (``("collector", ...)``: trajectory ids) is dropped so the batch has the keys of the
+    in-process loop.
+
+    Args:
+        collector: a ``MultiSyncCollector`` (``cat_results=0``) or a ``RayCollector`` (``sync=True``).
+        policy: the learner's policy module whose weights the workers follow.
+        num_envs: total envs ``B``; rollout_steps: ``T``.
+    """
+
+    def __init__(self, collector, policy: torch.nn.Module, num_envs: int, rollout_steps: int) -> None:
+        self.collector, self.policy = collector, policy
+        self.num_envs, self.rollout_steps = num_envs, rollout_steps
+        self._iterator = iter(collector)
+        self.closed = False
+
+    def __iter__(self) -> "WorkerCollection":
+        return self
+
+    def __next__(self) -> TensorDictBase:
+        self.collector.update_policy_weights_(self.policy)
+        batch = next(self._iterator)
+        batch = batch.reshape(self.num_envs, self.rollout_steps)  # Ray stacks [W, B/W, T]; multi_sync gives [B, T]
+        return batch.exclude("collector")
+
+    def worker_pids(self) -> list[int]:
+        """Process ids of the workers (for a multi-process collector; Ray: the actors' processes)."""
+        procs = getattr(self.collector, "procs", None)
+        if procs is not None:
+            return [proc.pid for proc in procs]
+        import os
+
+        import ray
+
+        return ray.get([actor.__ray_call__.remote(lambda _: os.getpid()) for actor in self.collector.remote_collectors])
+
+    def shutdown(self) -> None:
+        """Stop the workers (a local Ray cluster the collector started is shut down as well)."""
+        if not self.closed:
+            self.closed = True
+            self.collector.shutdown()
+
+
+def make_worker_collection(recipe: Recipe, policy: torch.nn.Module, start_iteration: int = 0) -> WorkerCollection:
+    """The ``multi_sync`` or ``ray`` collector of a recipe, wrapped as a :class:`WorkerCollection`.
+
+    Args:
+        recipe: a validated recipe with ``collector.kind`` in :data:`DISTRIBUTED_KINDS`.
+        policy: the learner's policy module (its weights are copied to the workers before every batch).
+        start_iteration: the iteration the run starts at (a resumed run's workers draw fresh seeds).
+
+    Raises:
+        ValueError: ``collector.kind`` is not a distributed kind.
+    """
+    cfg = recipe.collector
+    if cfg.kind not in DISTRIBUTED_KINDS:
+        raise ValueError(f"make_worker_collection: collector.kind={cfg.kind!r} collects in-process; expected one of "
+                         f"{DISTRIBUTED_KINDS}.")
+    workers = cfg.num_workers  # the recipe checked that it divides env.num_envs (and that Ray imports)
+    num_envs, steps = recipe.env.num_envs, cfg.rollout_steps
+    resolved = recipe.to_dict()
+    factories = [WorkerEnv(resolved, w, workers, start_iteration) for w in range(workers)]
+    device = recipe.run.device
+    common = dict(frames_per_batch=num_envs * steps, split_trajs=False,
+                  exploration_type=ExplorationType.RANDOM, device=device)
+    if cfg.kind == "multi_sync":
+        from torchrl.collectors import MultiSyncCollector
+
+        collector = MultiSyncCollector(
+            factories, policy, total_frames=-1, cat_results=0, use_buffers=True, num_threads=torch.get_num_threads(),
+            num_sub_threads=cfg.worker_threads, auto_register_policy_transforms=False, init_fn=ignore_sigint, **common)
+    else:
+        from torchrl.collectors import Collector
+        from torchrl.collectors.distributed import RayCollector
+
+        ray_cfg = resolved["collector"]["ray"]
+        init = {"address": ray_cfg["address"] or None, "include_dashboard": False, "log_to_driver": False}
+        if not ray_cfg["address"]:  # a local cluster sized for these workers
+            init["num_cpus"] = max(1, int(round(workers * ray_cfg["num_cpus_per_worker"])))
+        remote = {"num_cpus": ray_cfg["num_cpus_per_worker"], "num_gpus": ray_cfg["num_gpus_per_worker"]}
+        collector = RayCollector(
+            factories, policy, num_collectors=workers, sync=True, collector_class=Collector,
+            total_frames=sys.maxsize,  # RayCollector reads -1 as "nothing to collect"; the train loop decides when to stop
+            collector_kwargs={"auto_register_policy_transforms": False}, ray_init_config=init,
+            remote_configs=remote, **common)
+    return WorkerCollection(collector, policy, num_envs, steps)
