@@ -11,7 +11,8 @@ from torchrl_crowd.envs import CrowdEnv
 from torchrl_crowd.eval import crowd_success
 from torchrl_crowd.transforms import CrowdDriver
 
-SHIPPED = list_zoo()
+# spdiff/* are SPDiff diffusion crowds (their own loader and tests: tests/test_crowds_spdiff.py)
+SHIPPED = [name for name in list_zoo() if not name.startswith("spdiff/")]
 #: minimum success rate on 50 evaluation episodes (the shipped model measures >= 0.95 on 500)
 GUARDS = {"proposed_3c/circle_cross": 0.9}
 

@@ -44,6 +44,9 @@ models:
   rule_based: [sfm_a, sfm_c, orca, pt_orca, constant_velocity]
   learned: []                         # checkpoint paths; a missing one is an error
   learned_glob: runs/crowd/*/checkpoints/last.pt   # optional; no match -> a printed note
+  data_driven: [spdiff/ucy]           # SPDiff trained on UCY (docs/spdiff.md); zoo names or checkpoint paths
+  # 5 DDIM steps (sampler: ddpm runs all 50); contact guidance 1.0 with a 0.15 m margin (0: the model as trained)
+  data_driven_kwargs: {sampler: ddim, sample_steps: 5, contact_guidance: 1.0, contact_margin: 0.15}
 
 metrics:
   bins: 20

@@ -29,8 +29,21 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``torchrl-crowd train``; returns the exit status (2 for a bad recipe or run directory)."""
     args = _parser().parse_intermixed_args(sys.argv[1:] if argv is None else argv)
-    from torchrl_crowd.recipes import RecipeError, load_recipe
+    from torchrl_crowd.recipes import RecipeError, find_recipe, load_recipe
 
+    try:  # run.learner: spdiff trains the diffusion crowd on real data (no env, no RL): its own loop
+        from torchrl_crowd.crowds import spdiff_train
+
+        spdiff_path = find_recipe(args.recipe)
+        if spdiff_train.is_spdiff_recipe(spdiff_path):
+            if args.print_config:
+                import yaml
+
+                print(yaml.safe_dump(spdiff_train.load_spdiff_recipe(spdiff_path, args.overrides), sort_keys=False), end="")
+                return 0
+            return spdiff_train.cli(str(spdiff_path), args.overrides, args.out, args.resume)
+    except RecipeError:
+        pass  # load_recipe below reports a missing recipe
     try:
         recipe = load_recipe(args.recipe, args.overrides)
     except RecipeError as err:
