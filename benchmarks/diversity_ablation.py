@@ -13,6 +13,7 @@ For every ``RUN_DIR`` (a crowd training run with latent codes) this measures, on
 Arms are named by the run directory's name without its ``-s<seed>`` suffix::
 
     python benchmarks/diversity_ablation.py runs/div/A-s0 runs/div/B-s0 ... --json runs/div/ablation.json
+    python benchmarks/diversity_ablation.py --tabulate runs/div/eval_*.json   # the table of saved measurements
 """
 
 from __future__ import annotations
@@ -66,7 +67,9 @@ def summarize(rows: list[dict]) -> dict[str, dict]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("runs", nargs="+", type=Path)
+    parser.add_argument("runs", nargs="*", type=Path)
+    parser.add_argument("--tabulate", nargs="+", type=Path, default=None,
+                        help="JSON files written by --json: print their table, measure nothing")
     parser.add_argument("--episodes", type=int, default=300)
     parser.add_argument("--identifiability-episodes", type=int, default=100)
     parser.add_argument("--samples", type=int, default=32, help="head-on crossings per code")
@@ -75,6 +78,11 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     rows = []
+    if args.tabulate:
+        rows = [row for path in args.tabulate for row in json.loads(path.read_text())["rows"]]
+        args.runs = []
+    elif not args.runs:
+        parser.error("give RUN_DIR ... to measure, or --tabulate JSON ... to print saved measurements")
     for run in args.runs:
         row = measure(run, args.episodes, args.identifiability_episodes, args.samples, args.checkpoint)
         rows.append(row)

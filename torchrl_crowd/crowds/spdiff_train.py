@@ -85,7 +85,7 @@ def is_spdiff_recipe(path: str | Path) -> bool:
     """Whether a YAML file is an SPDiff recipe (``run.learner: spdiff``)."""
     try:
         user = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
-    except (OSError, yaml.YAMLError):
+    except (OSError, UnicodeDecodeError, yaml.YAMLError):  # the recipe loader reports these with the key
         return False
     return isinstance(user, Mapping) and isinstance(user.get("run"), Mapping) and user["run"].get("learner") == "spdiff"
 
