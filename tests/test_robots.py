@@ -126,3 +126,14 @@ def test_robot_env_rollout_breaks_when_all_done():
     rollout = env.rollout(300, break_when_all_done=True, break_when_any_done=False)
     assert bool(rollout["next", "done"][:, -1].all()) and rollout.shape[1] < 300
     assert ("robot", "_neg_step") not in rollout.keys(True)
+
+
+def test_a_robot_env_runs_among_the_shipped_spdiff_crowd():
+    """The data-driven zoo crowd is a crowd name like any other (Table II's scenarios may use it)."""
+    from torchrl_crowd.robots import make_robot_env
+
+    env = make_robot_env(scenario="square_cross", crowd="spdiff/ucy", n_humans=4, num_envs=2, seed=0,
+                         compile_raycast=False)
+    rollout = env.rollout(5, break_when_any_done=False)
+    assert rollout["robot", "observation", "state"].shape == (2, 5, 1, 6)
+    assert rollout["next", "robot", "reward"].isfinite().all()

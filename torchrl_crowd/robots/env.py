@@ -12,6 +12,7 @@ Only the robot's group is left in the specs, so any single-agent TorchRL learner
 """
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any, Mapping
 
 import torch
@@ -43,6 +44,10 @@ def resolve_crowd(name: str, device: Any = "cpu", **kwargs) -> torch.nn.Module:
 
     if name in crowds.RULE_BASED:
         return crowds.get(name, **kwargs)
+    if Path(name).parts[:1] == ("spdiff",):  # the data-driven crowd of the zoo (docs/spdiff.md)
+        from torchrl_crowd.crowds.spdiff import SPDiff
+
+        return SPDiff.load(name, device=device, **kwargs)
     try:
         return LearnedCrowd.load(name, device=device, **kwargs)
     except FileNotFoundError as err:
