@@ -419,23 +419,11 @@ def _validate(user: Mapping[str, Any], schema_node: Mapping[str, Any], prefix: s
 
 def _check_device(value: str) -> None:
     """``run.device`` must name a torch device present on this machine."""
-    try:
-        device = torch.device(value)
-    except (RuntimeError, TypeError):
-        raise RecipeError(f"run.device: {value!r} is not a torch device. Fix: set run.device to cpu, cuda or "
-                          "cuda:N.") from None
-    if device.type == "cuda":
-        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
-        if count == 0:
-            raise RecipeError(f"run.device: {value!r}, but CUDA is not available on this machine. "
-                              "Fix: set run.device=cpu.")
-        if device.index is not None and device.index >= count:
-            raise RecipeError(f"run.device: {value!r}, but this machine has {count} CUDA device(s). "
-                              f"Fix: set run.device to cuda:0 ... cuda:{count - 1}.")
-    elif device.type == "mps" and not torch.backends.mps.is_available():
-        raise RecipeError(f"run.device: {value!r}, but MPS is not available on this machine. Fix: set run.device=cpu.")
-    elif device.type not in ("cpu", "cuda", "mps"):
-        raise RecipeError(f"run.device: {value!r}: training runs on cpu, cuda or mps. Fix: set run.device to one of them.")
+    from torchrl_crowd.envs.crowd_env import device_problem
+
+    _, problem = device_problem(value, runs_what="training runs")
+    if problem:
+        raise RecipeError(f"run.device: {value!r}{problem}. Fix: set run.device=cpu (or an available cuda:N).")
 
 
 def _check_scan_model(env: Mapping[str, Any], model: Mapping[str, Any]) -> None:

@@ -267,6 +267,9 @@ class CrowdModel(TensorDictModuleBase):
         state_keys: keys carried between steps; empty for stateless models.
     """
 
+    #: a trained crowd (its kinematics and scan settings come from its training run, not from arguments)
+    trained: bool = False
+
     state_keys: Sequence = ()
 
     def __init__(self, kinematics: str = "unicycle") -> None:
@@ -352,10 +355,13 @@ class CrowdModel(TensorDictModuleBase):
         env_holonomic = holonomic[..., :n_humans]
         if bool((env_holonomic != (self.kinematics == "holonomic")).any()):
             env_kinematics = "holonomic" if bool(env_holonomic.any()) else "unicycle"
+            # a trained crowd's kinematics is fixed by its training run; a rule-based one takes it as an argument
+            model_fix = (f"use a crowd trained with env.human_kinematics={env_kinematics}"
+                         if self.trained else f"build the model with kinematics={env_kinematics!r}")
             raise EnvMismatchError(
                 f"{name}(kinematics={self.kinematics!r}) on an env with human_kinematics={env_kinematics!r}: its "
-                f"actions would be read as the wrong commands. Fix: build the model with kinematics="
-                f"{env_kinematics!r}, or the env with human_kinematics={self.kinematics!r}."
+                f"actions would be read as the wrong commands. Fix: {model_fix}, or the env with "
+                f"human_kinematics={self.kinematics!r}."
             )
 
     # -- the policy -----------------------------------------------------------------------

@@ -73,6 +73,8 @@ class LearnedCrowd(CrowdModel):
             ray count, scan range or human field of view (the message names both values).
     """
 
+    trained = True
+
     state_keys = (
         (_H, "crowd_hidden"),
         (_H, "crowd_latent"),

@@ -120,22 +120,34 @@ def _strict_int(name: str, value):
     return value
 
 
-def _check_device(device) -> torch.device:
-    """``device`` as a ``torch.device`` that exists on this machine; ``ValueError`` naming it otherwise."""
+def device_problem(device, runs_what: str = "CrowdEnv runs") -> tuple[torch.device | None, str]:
+    """``(torch.device, "")`` for a device present on this machine, else ``(device or None, what is wrong)``.
+
+    The problem is phrased to follow the quoted value (``" is not a torch device"``, ``", but CUDA is not
+    available on this machine"`` …), so each caller names its own key and fix around it.
+    """
     try:
         resolved = torch.device(device)
     except (RuntimeError, TypeError):
-        raise ValueError(f"device={device!r} is not a torch device. Fix: use 'cpu', 'cuda' or 'cuda:N'.") from None
+        return None, " is not a torch device"
     if resolved.type == "cuda":
-        if not torch.cuda.is_available():
-            raise ValueError(f"device={device!r}, but CUDA is not available on this machine. Fix: use device='cpu'.")
-        if resolved.index is not None and resolved.index >= torch.cuda.device_count():
-            raise ValueError(f"device={device!r}, but this machine has {torch.cuda.device_count()} CUDA device(s). "
-                             f"Fix: use cuda:0 ... cuda:{torch.cuda.device_count() - 1}.")
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0:
+            return resolved, ", but CUDA is not available on this machine"
+        if resolved.index is not None and resolved.index >= count:
+            return resolved, f", but this machine has {count} CUDA device(s) (cuda:0 ... cuda:{count - 1})"
     elif resolved.type == "mps" and not torch.backends.mps.is_available():
-        raise ValueError(f"device={device!r}, but MPS is not available on this machine. Fix: use device='cpu'.")
+        return resolved, ", but MPS is not available on this machine"
     elif resolved.type not in ("cpu", "cuda", "mps"):
-        raise ValueError(f"device={device!r}: CrowdEnv runs on cpu, cuda or mps. Fix: use one of them.")
+        return resolved, f": {runs_what} on cpu, cuda or mps"
+    return resolved, ""
+
+
+def _check_device(device) -> torch.device:
+    """``device`` as a ``torch.device`` that exists on this machine; ``ValueError`` naming it otherwise."""
+    resolved, problem = device_problem(device)
+    if problem:
+        raise ValueError(f"device={device!r}{problem}. Fix: use device='cpu' (or an available 'cuda:N').")
     return resolved
 
 
