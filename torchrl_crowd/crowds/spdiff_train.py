@@ -36,6 +36,7 @@ import numpy as np
 import torch
 import yaml
 
+from torchrl_crowd._nested_recipe import apply_override, merge_defaults
 from torchrl_crowd.crowds.spdiff import SPDiff, SPDiffConfig, SPDiffDenoiser, NoiseSchedule, neighbour_context, FORMAT
 
 __all__ = ["DEFAULT_RECIPE", "load_spdiff_recipe", "build_samples", "SampleSet", "diffusion_loss", "train_spdiff",
@@ -66,21 +67,6 @@ class SpdiffRecipeError(ValueError):
     """A bad SPDiff recipe key or value; the message names it and the fix."""
 
 
-def _merge(defaults: dict, user: Mapping, prefix: str = "") -> dict:
-    merged = copy.deepcopy(defaults)
-    for key, value in user.items():
-        path = f"{prefix}{key}"
-        if key not in defaults:
-            raise SpdiffRecipeError(f"spdiff recipe: unknown key {path!r}; valid keys here: {sorted(defaults)}")
-        if isinstance(defaults[key], dict):
-            if not isinstance(value, Mapping):
-                raise SpdiffRecipeError(f"spdiff recipe: {path!r} must be a mapping, got {value!r}")
-            merged[key] = _merge(defaults[key], value, path + ".")
-        else:
-            merged[key] = copy.deepcopy(value)
-    return merged
-
-
 def is_spdiff_recipe(path: str | Path) -> bool:
     """Whether a YAML file is an SPDiff recipe (``run.learner: spdiff``)."""
     try:
@@ -99,20 +85,9 @@ def load_spdiff_recipe(path: str | Path, overrides: Sequence[str] = ()) -> dict:
     user = yaml.safe_load(Path(path).read_text(encoding="utf-8")) or {}
     if not isinstance(user, Mapping):
         raise SpdiffRecipeError(f"spdiff recipe {path}: must hold a YAML mapping")
-    recipe = _merge(DEFAULT_RECIPE, user)
+    recipe = merge_defaults(DEFAULT_RECIPE, user, what="spdiff recipe", error=SpdiffRecipeError)
     for override in overrides:
-        if "=" not in override:
-            raise SpdiffRecipeError(f"override {override!r} must look like key.path=value (e.g. optim.iterations=5)")
-        key_path, raw = override.split("=", 1)
-        keys = key_path.split(".")
-        node = recipe
-        for depth, key in enumerate(keys[:-1]):
-            if not isinstance(node.get(key), dict):
-                raise SpdiffRecipeError(f"override {override!r}: unknown key {'.'.join(keys[:depth + 1])!r}")
-            node = node[key]
-        if keys[-1] not in node:
-            raise SpdiffRecipeError(f"override {override!r}: unknown key {key_path!r}; valid keys here: {sorted(node)}")
-        node[keys[-1]] = yaml.safe_load(raw)
+        apply_override(recipe, override, what="spdiff recipe", example="optim.iterations=5", error=SpdiffRecipeError)
     _validate(recipe)
     return recipe
 

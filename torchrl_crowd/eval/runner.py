@@ -17,7 +17,6 @@ Library entry points: :func:`evaluate_crowd` (one model on a set of episodes) an
 """
 from __future__ import annotations
 
-import copy
 import csv
 import glob
 import json
@@ -50,6 +49,7 @@ from torchrl_crowd.eval.metrics import (
 from torchrl_crowd.eval.replay import ReplayResult, replay_episodes
 from torchrl_crowd.eval.robot import NavigationSummary, summarize_navigation
 from torchrl_crowd.recipes import RecipeError
+from torchrl_crowd._nested_recipe import apply_override, merge_defaults
 
 __all__ = ["CrowdEvaluation", "real_features", "evaluate_crowd", "evaluate_robot", "load_eval_recipe", "run_eval",
            "DEFAULT_RECIPE"]
@@ -327,43 +327,6 @@ _FREE_FORM = ("data.scenes", "data.columns", "replay.env", "metrics.ranges", "mo
               "models.data_driven_kwargs")
 
 
-def _merge(defaults: dict, user: Mapping, prefix: str = "") -> dict:
-    merged = copy.deepcopy(defaults)
-    for key, value in user.items():
-        path = f"{prefix}{key}"
-        if key not in defaults:
-            raise ValueError(f"eval recipe: unknown key {path!r}; valid keys here: {sorted(defaults)}")
-        default = defaults[key]
-        free_form = path in _FREE_FORM
-        if isinstance(default, dict) and not free_form:
-            if not isinstance(value, Mapping):
-                raise ValueError(f"eval recipe: {path!r} must be a mapping, got {value!r}")
-            merged[key] = _merge(default, value, path + ".")
-        elif path == "models.learned_kwargs":  # keyword arguments: the recipe's add to (or override) the defaults
-            if not isinstance(value, Mapping):
-                raise ValueError(f"eval recipe: {path!r} must be a mapping of LearnedCrowd.load options, got {value!r}")
-            merged[key] = {**copy.deepcopy(default), **copy.deepcopy(dict(value))}
-        else:
-            merged[key] = copy.deepcopy(value)
-    return merged
-
-
-def _apply_override(recipe: dict, override: str) -> None:
-    if "=" not in override:
-        raise ValueError(f"eval: override {override!r} must look like key.path=value (e.g. replay.samples=5)")
-    path, raw = override.split("=", 1)
-    value = yaml.safe_load(raw) if raw != "" else None
-    keys = path.split(".")
-    node = recipe
-    for depth, key in enumerate(keys[:-1]):
-        if not isinstance(node, dict) or key not in node:
-            raise ValueError(f"eval: unknown recipe key {'.'.join(keys[:depth + 1])!r} in override {override!r}")
-        node = node[key]
-    if not isinstance(node, dict) or (keys[-1] not in node and ".".join(keys[:-1]) not in _FREE_FORM):
-        raise ValueError(f"eval: unknown recipe key {path!r} in override {override!r}")
-    node[keys[-1]] = value
-
-
 def load_eval_recipe(path: str | Path, overrides: Sequence[str] = ()) -> tuple[dict, Path]:
     """Read an eval recipe, fill in :data:`DEFAULT_RECIPE`, apply ``key.path=value`` overrides.
 
@@ -382,9 +345,10 @@ def load_eval_recipe(path: str | Path, overrides: Sequence[str] = ()) -> tuple[d
         user = yaml.safe_load(handle) or {}
     if not isinstance(user, Mapping):
         raise ValueError(f"eval: {path} must hold a YAML mapping")
-    recipe = _merge(DEFAULT_RECIPE, user)
+    recipe = merge_defaults(DEFAULT_RECIPE, user, what="eval recipe", free_form=_FREE_FORM,
+                            kwarg_maps=("models.learned_kwargs",))
     for override in overrides:
-        _apply_override(recipe, override)
+        apply_override(recipe, override, what="eval", example="replay.samples=5", free_form=_FREE_FORM)
     _check_data_keys(recipe, path)
     workers = recipe["replay"]["workers"]
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
