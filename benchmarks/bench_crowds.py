@@ -7,7 +7,8 @@ Scene, the same on both sides: ``square_cross``, a 3.7 m × 5.6 m room with 4 wa
 
 * **Ours**: the full env step — ``env.step(model(td))`` then ``step_mdp`` — of ``B`` batched envs,
   rate ``B · steps / s``; the crowd-model call alone on the same states is shown beside it. The
-  first 30 steps (compilation, where ``compile_solver="auto"`` compiles) are timed apart.
+  first 30 steps (compilation, where ORCA's ``compile_solver``, SocialForce's ``compile_force`` and
+  the env's ``compile_collisions``, all ``"auto"``, compile) are timed apart.
 * **Peers**, one scene stepped in a Python loop (their own per-step work only):
   C++ RVO2 (the ``pyrvo`` wheel: ``set_agent_pref_velocity`` for each agent towards its goal, then
   ``do_step``; ORCA parameters as ours, each wall a two-vertex obstacle), PySocialForce

@@ -108,3 +108,85 @@ def test_speed_never_exceeds_v_pref():
 def test_bad_parameters_raise(bad):
     with pytest.raises(ValueError):
         SocialForce(**bad)
+
+
+def _seeded_env(num_envs, kinematics="unicycle", **kwargs):
+    from torchrl_crowd.envs import CrowdEnv
+
+    return CrowdEnv("square_cross", num_envs=num_envs, n_humans=5, robot=False, scans=False, seed=0,
+                    human_kinematics=kinematics, **kwargs)
+
+
+@pytest.mark.parametrize("kinematics", ["unicycle", "holonomic"])
+def test_the_fused_step_gives_the_actions_of_desired_velocity_then_the_base_conversion(kinematics):
+    # the action computed inside the (fused) force call is the base class's conversion of its velocity
+    from torchrl.envs.utils import step_mdp
+
+    from torchrl_crowd.crowds.base import CrowdModel
+
+    env, model = _seeded_env(16, kinematics), sfm_c(kinematics=kinematics, compile_force=False)
+    td = env.reset()
+    for _ in range(5):
+        world = td["world"]
+        velocity = model.desired_velocity(world, 5)
+        expected = CrowdModel.velocity_to_action(model, world, 5, velocity)
+        moving = (world["active"] & ~world["done"])[:, :5, None]
+        expected = torch.where(moving, expected, torch.zeros_like(expected))
+        td = model(td)
+        assert torch.equal(td["humans", "action"], expected)
+        td = step_mdp(env.step(td))
+    # a velocity other than the one just computed is converted by the base class
+    other = torch.zeros(16, 5, 2)
+    model.desired_velocity(td["world"], 5)
+    torch.testing.assert_close(model.velocity_to_action(td["world"], 5, other),
+                               CrowdModel.velocity_to_action(model, td["world"], 5, other))
+
+
+def test_small_batches_stay_eager_and_bad_compile_choice_raises():
+    from torchrl_crowd.crowds.social_force import AUTO_COMPILE_MIN_HUMANS
+
+    model = sfm_c()
+    assert model.compile_force == "auto"
+    assert not model._step.uses_compiled(64 * 5)
+    assert model._step.uses_compiled(AUTO_COMPILE_MIN_HUMANS)
+    assert not sfm_c(compile_force=False)._step.uses_compiled(10**9)
+    with pytest.raises(ValueError, match="compile_force must be True, False or 'auto'"):
+        SocialForce(compile_force="always")
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings("ignore:torchrl_crowd. compiling")
+def test_compiled_force_and_env_step_match_the_eager_ones_on_seeded_steps():
+    # the optimised path of the crowd benchmark: compiled force and compiled collision distances
+    from torchrl.envs.utils import step_mdp
+
+    eager, compiled = sfm_c(compile_force=False), sfm_c(compile_force=True)
+    env_eager, env_compiled = _seeded_env(64, compile_collisions=False), _seeded_env(64, compile_collisions=True)
+    td_eager, td_compiled = env_eager.reset(), env_compiled.reset()
+    for _ in range(5):
+        # one call on the same states, then each model drives its own env
+        same_state = compiled(td_eager.clone())["humans", "action"]
+        td_eager, td_compiled = eager(td_eager), compiled(td_compiled)
+        action = td_eager["humans", "action"]
+        # the compiler fuses and reorders float operations: a few ulps (the model itself, with its
+        # field-of-view switch and Δt = 2 s ellipse, amplifies float32 rounding in rare states)
+        assert ((same_state - action).abs() <= 1e-4).all(-1).float().mean() >= 0.99
+        td_eager, td_compiled = step_mdp(env_eager.step(td_eager)), step_mdp(env_compiled.step(td_compiled))
+        gap = (td_compiled["world", "position"] - td_eager["world", "position"]).abs()
+        assert (gap <= 1e-4).all(-1).float().mean() >= 0.99, gap.max()
+
+
+def test_a_failed_compilation_falls_back_to_the_eager_force_with_a_warning(monkeypatch):
+    def broken_compile(fn, **kwargs):
+        def compiled(*args, **kw):
+            raise RuntimeError("backend exploded")
+        return compiled
+
+    monkeypatch.setattr(torch, "compile", broken_compile)
+    td = _seeded_env(8).reset()
+    expected = sfm_c(compile_force=False)(td.clone())["humans", "action"]
+    model = sfm_c(compile_force=True)
+    with pytest.warns(RuntimeWarning, match="torch.compile of the social force failed .*backend exploded"):
+        action = model(td.clone())["humans", "action"]
+    torch.testing.assert_close(action, expected)
+    assert model._step.failed and not model._step.uses_compiled(10**9)

@@ -18,7 +18,7 @@ from torchrl.data import Composite
 from torchrl.envs import EnvBase
 
 from .. import scenarios as scenario_lib
-from ..sim.geometry import (cast_rays, _cast_chunk, pairwise_surface_distance, ray_offsets,
+from ..sim.geometry import (cast_rays, _cast_chunk, pairwise_surface_distance, point_segment_distance, ray_offsets,
                             swept_disc_contacts, swept_disc_segment_contact, wrap_angle)
 from ..sim.compile import MaybeCompiled, check_compile_choice
 from ..sim.kinematics import holonomic_step, unicycle_step
@@ -31,6 +31,9 @@ GROUPS = ("humans", "robot")
 #: ``compile_raycast="auto"`` compiles the ray cast from this many rays per step (B × scanning agents ×
 #: n_rays; 64 envs of 6 agents with 720 rays): below it, compilation (seconds) outweighs the gain.
 AUTO_COMPILE_MIN_RAYS = 64 * 6 * 720
+#: ``compile_collisions="auto"`` compiles the end-of-step distances (agent–wall, agent–agent) from this many
+#: agents per step (B × A; the measured gain, ``docs/benchmarks.md``, grows from there)
+AUTO_COMPILE_MIN_AGENTS = 4096
 #: the terms of eq. (1)–(2), in the order of ``(G, "info", "reward_<term>")``
 REWARD_TERMS = ("goal", "collision", "progress", "discomfort")
 #: which terms each entry of a per-agent ``(G, "condition", "reward_weights")`` scales: CCP's
@@ -227,6 +230,11 @@ class CrowdEnv(EnvBase):
             measured crossover, ``docs/benchmarks.md``), ``True`` always, ``False`` never. Compiling
             takes seconds (a one-line :class:`~torchrl_crowd.sim.compile.CompileNotice` says so); a
             failed compilation falls back to the eager kernel with a warning.
+        compile_collisions: ``torch.compile`` the dense distances of the collision test (every agent to
+            every wall and to every agent, at the end of the step; the exact swept test of the few
+            close pairs stays eager): ``"auto"`` (default) from :data:`AUTO_COMPILE_MIN_AGENTS`
+            agents per step (``B × A``), ``True`` always, ``False`` never; same fallback as
+            ``compile_raycast``. Both compute the same (to float rounding).
         scan_done: cast the scans of agents whose episode is over (done, or padding) too. ``False``
             gives them ``max_range`` everywhere and casts only the rays of the agents still walking
             (eagerly: their number changes every step): a loop whose policy ignores finished agents,
@@ -279,6 +287,7 @@ class CrowdEnv(EnvBase):
         scans: bool | Sequence[str] = True,
         out_of_bounds: str = "clip",
         compile_raycast: bool | str = "auto",
+        compile_collisions: bool | str = "auto",
         scan_done: bool = True,
         scenario_kwargs: dict | None = None,
         observation_mode: str = "nested",
@@ -396,6 +405,13 @@ class CrowdEnv(EnvBase):
         # The compiled kernel takes the whole batch at once; eager chunks keep temporaries cache-sized.
         self._kernel = functools.partial(raycast, self.rays_per_step) if self.compiles_raycast else None
         self._chunk_rays = 1 << 30 if self.compiles_raycast else 1 << 18
+        collisions = check_compile_choice("compile_collisions", compile_collisions)
+        # batch-innermost inputs: the compiled loops vectorise over B, not over the 2 coordinates
+        self._wall_distance, self._surface_distance = (
+            MaybeCompiled(fn, name, collisions, AUTO_COMPILE_MIN_AGENTS, batch_innermost=True)
+            for fn, name in ((point_segment_distance, "the wall distances"),
+                             (pairwise_surface_distance, "the agent distances")))
+        self.compiles_collisions = self._wall_distance.uses_compiled(num_envs * self.n_agents)
         self._rng = torch.Generator(device=dev)
         self._set_seed(seed)
 
@@ -585,7 +601,9 @@ class CrowdEnv(EnvBase):
         # collisions are tested along the whole straight move of the step (swept discs), so no step
         # length lets an agent pass through a wall or another agent unflagged. An agent touching a
         # wall stops at the contact point; steps without contact keep their end position as is.
-        hit_wall, wall_fraction = swept_disc_segment_contact(start, pos, self._radius, self._walls)
+        size = self.num_envs * self.n_agents  # the work of the (maybe compiled) dense distances
+        at_wall = self._wall_distance(size, pos, self._walls) if self.n_walls else None
+        hit_wall, wall_fraction = swept_disc_segment_contact(start, pos, self._radius, self._walls, at_wall)
         stopped = moving & hit_wall
         pos = torch.where(stopped.unsqueeze(-1), start + wall_fraction.unsqueeze(-1) * (pos - start), pos)
         vel = torch.where(stopped.unsqueeze(-1), wall_fraction.unsqueeze(-1) * vel, vel)
@@ -595,7 +613,8 @@ class CrowdEnv(EnvBase):
 
         # collisions: with present obstacles (active agents, closest approach during the step) and walls
         contact, surface = swept_disc_contacts(start, self._pos, self._radius, self._active,
-                                               torch.where(stopped, wall_fraction, torch.ones_like(wall_fraction)))
+                                               torch.where(stopped, wall_fraction, torch.ones_like(wall_fraction)),
+                                               surface=self._surface_distance(size, self._pos, self._radius, self._active))
         hit_agent = contact.any(-1)
         collided = moving & (hit_agent | hit_wall)
         dist_after = torch.linalg.vector_norm(self._goal - self._pos, dim=-1)

@@ -35,6 +35,17 @@ def check_compile_choice(name: str, value) -> bool | str:
     raise ValueError(f"{name} must be True, False or 'auto', got {value!r}")
 
 
+def batch_innermost(tensor: torch.Tensor) -> torch.Tensor:
+    """The same ``[B, …]`` values with the batch dimension innermost in memory (a copy).
+
+    ``torch.compile`` orders its loops by the inputs' strides: with the batch innermost it
+    vectorises over ``B`` instead of over short trailing dimensions (2 coordinates, a few agents
+    or walls), 3–10× faster on CPU for the social force and the collision distances
+    (``docs/benchmarks.md``).
+    """
+    return tensor.movedim(0, -1).contiguous().movedim(-1, 0)
+
+
 class MaybeCompiled:
     """A tensor function run eagerly or through ``torch.compile``, decided per call.
 
@@ -46,6 +57,8 @@ class MaybeCompiled:
         min_size: threshold of ``"auto"``, in the caller's unit of work.
         dynamic: passed to ``torch.compile`` (``False``: one specialised kernel per shape;
             ``None``: torch's automatic dynamic shapes after the first recompilation).
+        batch_innermost: give the compiled kernel its tensor arguments (``[B, …]``, at least 2-D) as
+            :func:`batch_innermost` copies: for kernels over short trailing dimensions.
 
     Example:
         >>> square = MaybeCompiled(lambda x: x * x, "square", mode="auto", min_size=10**6)
@@ -54,8 +67,9 @@ class MaybeCompiled:
     """
 
     def __init__(self, fn: Callable, name: str, mode: bool | str = "auto", min_size: int = 0,
-                 dynamic: bool | None = False) -> None:
+                 dynamic: bool | None = False, batch_innermost: bool = False) -> None:
         self.fn = fn
+        self.batch_innermost = batch_innermost
         self.name = name
         self.mode = check_compile_choice(f"{name}: compile mode", mode)
         self.min_size = int(min_size)
@@ -80,6 +94,8 @@ class MaybeCompiled:
                 warnings.warn(f"torchrl_crowd: compiling {self.name} ({reason}); the first call takes seconds to "
                               "minutes", CompileNotice, stacklevel=3)
             self._compiled = torch.compile(self.fn, dynamic=self.dynamic)
+        if self.batch_innermost:
+            args = tuple(batch_innermost(a) if isinstance(a, torch.Tensor) and a.ndim > 1 else a for a in args)
         try:
             return self._compiled(*args, **kwargs)
         except Exception as error:  # noqa: BLE001 - any compiler failure; a genuine bug re-raises eagerly below

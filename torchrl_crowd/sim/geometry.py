@@ -166,13 +166,15 @@ def point_segment_distance(points: torch.Tensor, segments: torch.Tensor) -> torc
     Returns:
         ``[B, A, W]`` distances in metres (``W`` may be 0).
     """
-    start = segments[:, None, :, 0, :]  # [B, 1, W, 2]
-    edge = segments[:, None, :, 1, :] - start
-    rel = points[:, :, None, :] - start  # [B, A, W, 2]
-    edge_len2 = (edge * edge).sum(-1).clamp_min(1e-12)
-    u = ((rel * edge).sum(-1) / edge_len2).clamp(0.0, 1.0)
-    closest = start + u.unsqueeze(-1) * edge
-    return torch.linalg.vector_norm(points[:, :, None, :] - closest, dim=-1)
+    # per coordinate on [B, A, W] planes: ~2x faster on CPU than ops over a trailing dim of 2
+    start_x, start_y = segments[:, None, :, 0, 0], segments[:, None, :, 0, 1]  # [B, 1, W]
+    edge_x, edge_y = segments[:, None, :, 1, 0] - start_x, segments[:, None, :, 1, 1] - start_y
+    x, y = points[:, :, None, 0], points[:, :, None, 1]  # [B, A, 1]
+    rel_x, rel_y = x - start_x, y - start_y  # [B, A, W]
+    edge_len2 = (edge_x * edge_x + edge_y * edge_y).clamp_min(1e-12)
+    u = ((rel_x * edge_x + rel_y * edge_y) / edge_len2).clamp(0.0, 1.0)
+    away_x, away_y = x - (start_x + u * edge_x), y - (start_y + u * edge_y)
+    return (away_x * away_x + away_y * away_y).sqrt()
 
 
 def disc_segment_overlap(centers: torch.Tensor, radii: torch.Tensor, segments: torch.Tensor) -> torch.Tensor:
@@ -199,12 +201,13 @@ def pairwise_surface_distance(centers: torch.Tensor, radii: torch.Tensor, presen
         ``[B, A, A]`` distances ``|p_i − p_j| − r_i − r_j`` in metres (negative when
         overlapping); ``+inf`` on the diagonal and for pairs with an absent disc.
     """
-    diff = centers[:, :, None, :] - centers[:, None, :, :]
-    dist = torch.linalg.vector_norm(diff, dim=-1) - radii[:, :, None] - radii[:, None, :]
+    x, y = centers[..., 0], centers[..., 1]  # per coordinate, as point_segment_distance
+    dx, dy = x[:, :, None] - x[:, None, :], y[:, :, None] - y[:, None, :]
+    dist = (dx * dx + dy * dy).sqrt() - radii[:, :, None] - radii[:, None, :]
     n = centers.shape[1]
     valid = present[:, :, None] & present[:, None, :]
     valid = valid & ~torch.eye(n, dtype=torch.bool, device=centers.device)
-    return torch.where(valid, dist, torch.full_like(dist, math.inf))
+    return torch.where(valid, dist, math.inf)
 
 
 def disc_overlaps(centers: torch.Tensor, radii: torch.Tensor, present: torch.Tensor) -> torch.Tensor:
@@ -299,7 +302,8 @@ def _first_wall_contact(
 
 
 def swept_disc_segment_contact(
-    starts: torch.Tensor, ends: torch.Tensor, radii: torch.Tensor, segments: torch.Tensor
+    starts: torch.Tensor, ends: torch.Tensor, radii: torch.Tensor, segments: torch.Tensor,
+    at_end: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Continuous wall test: does a disc moving in a straight line touch a wall, and when first?
 
@@ -307,6 +311,8 @@ def swept_disc_segment_contact(
         starts, ends: ``[B, A, 2]`` disc centres before and after the step, metres.
         radii: ``[B, A]`` metres.
         segments: ``[B, W, 2, 2]`` wall segments; ``W`` may be 0.
+        at_end: ``[B, A, W]`` :func:`point_segment_distance` of ``ends`` when the caller has it
+            (e.g. from a compiled kernel); computed here otherwise.
 
     Returns:
         ``(contact [B, A] bool, fraction [B, A] float)``. ``contact`` is true when the disc comes
@@ -323,7 +329,8 @@ def swept_disc_segment_contact(
     fraction = torch.ones(batch, n_agents, dtype=starts.dtype, device=starts.device)
     if segments.shape[1] == 0:
         return contact, fraction
-    at_end = point_segment_distance(ends, segments)  # [B, A, W]
+    if at_end is None:
+        at_end = point_segment_distance(ends, segments)  # [B, A, W]
     reach = torch.linalg.vector_norm(ends - starts, dim=-1)  # [B, A] metres moved
     radius = radii.unsqueeze(-1)
     contact = (at_end < radius).any(-1)  # the end-of-step overlap, as disc_segment_overlap
@@ -398,10 +405,13 @@ def swept_disc_contacts(
     radii: torch.Tensor,
     present: torch.Tensor,
     stop_fraction: torch.Tensor | None = None,
+    surface: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Which pairs of discs touch during a step, and their surface distances at its end.
 
-    Same arguments as :func:`swept_pairwise_surface_distance`. A pair can only touch during the
+    Same arguments as :func:`swept_pairwise_surface_distance`, and ``surface`` ``[B, A, A]``, the
+    :func:`pairwise_surface_distance` at ``ends`` when the caller has it (computed here otherwise).
+    A pair can only touch during the
     step if its end distance is below the sum of the two move lengths (+ :data:`SWEEP_SLACK`);
     the closest approach is computed for those pairs alone (pairs at rest keep the end test).
 
@@ -413,7 +423,8 @@ def swept_disc_contacts(
     """
     if stop_fraction is None:
         stop_fraction = torch.ones_like(radii)
-    surface = pairwise_surface_distance(ends, radii, present)
+    if surface is None:
+        surface = pairwise_surface_distance(ends, radii, present)
     contact = surface < 0
     reach = torch.linalg.vector_norm(ends - starts, dim=-1)  # [B, A]
     n = starts.shape[1]
