@@ -18,7 +18,8 @@ from torchrl_crowd.recipes import (
 )
 
 RECIPE_DIR = Path(__file__).resolve().parent.parent / "recipes" / "crowd"
-SHIPPED = ["optimal", "proposed_3c", "proposed_6c", "proposed_24c", "fixed_lambda", "no_ctde", "smoke", "p_rl"]
+# every crowd recipe of the HAPPO schema (spdiff.yaml has its own, tested in test_crowds_spdiff*.py)
+SHIPPED = sorted(p.stem for p in RECIPE_DIR.glob("*.yaml") if p.stem != "spdiff")
 
 
 @pytest.mark.parametrize("name", SHIPPED)
@@ -51,6 +52,12 @@ def test_recipes_differ_where_the_paper_says():
     assert (p_rl.latent.n_codes, p_rl.lagrangian.mode, p_rl.env.kwargs["human_v_pref"]) == (0, "none", [0.5, 1.5])
     smoke = load_recipe(RECIPE_DIR / "smoke.yaml")
     assert smoke.env.scenario == "open_room" and 1 <= smoke.env.n_humans <= 2
+    m3, m6 = (load_recipe(RECIPE_DIR / f"{n}.yaml") for n in ("proposed_3c_motion", "proposed_6c_motion"))
+    assert (m3.latent.n_codes, m6.latent.n_codes) == (3, 6)
+    for motion in (m3, m6):  # the paper's method plus the options of docs/training.md
+        assert (motion.model.discriminator_input, motion.model.critic_latent) == ("motion", True)
+        assert motion.lagrangian.constraint_states == "episode_return" and motion.env.human_time_penalty == 1.0
+    assert (p3.model.discriminator_input, p3.model.critic_latent, p3.env.human_time_penalty) == ("feature", False, 0.0)
 
 
 def test_overrides_are_typed_by_the_schema():
@@ -191,3 +198,22 @@ def test_human_time_penalty_is_off_by_default_and_reaches_the_env():
                                              "kwargs": {"human_reward": [10, -20, 0, 2, 0]}}})
     with pytest.raises(RecipeError, match="both set the human reward"):
         build_env(both)
+
+
+def test_robot_time_penalty_reaches_only_the_robot_reward():
+    from torchrl_crowd.recipes import build_robot_env
+
+    base = {"run": {"learner": "robot"}, "env": {"scenario": "open_room", "n_humans": 2, "num_envs": 2, "n_rays": 16},
+            "crowd": {"name": "constant_velocity"}, "latent": {"n_codes": 0}, "lagrangian": {"mode": "none"},
+            "model": {"n_stack": 3}}
+    assert build_robot_env(load_recipe_dict(base)).base_env.rewards["robot"].time_penalty == 0.0
+    penalised = load_recipe_dict({**base, "robot": {"time_penalty": 0.5}})
+    rewards = build_robot_env(penalised).base_env.rewards
+    assert rewards["robot"].time_penalty == 0.5 and rewards["robot"].collision == -20.0
+    assert rewards["robot"].comfort_distance == 1.0 and rewards["humans"].time_penalty == 0.0
+    with pytest.raises(RecipeError, match="robot.reward=paper"):
+        build_robot_env(load_recipe_dict({**base, "robot": {"time_penalty": 0.5, "reward": "drl_vo"}}))
+    both = load_recipe_dict({**base, "robot": {"time_penalty": 0.5},
+                             "env": {**base["env"], "kwargs": {"robot_reward": [10, -20, 1, 2, 0.2]}}})
+    with pytest.raises(RecipeError, match="both set the robot reward"):
+        build_robot_env(both)

@@ -177,6 +177,11 @@ SCHEMA: dict[str, Any] = {
             "str", "paper", "robot reward: paper (eq. 1-2 with [10, -20, 1.0, 2, 0.2]) or drl_vo (DRL-VO's reward)",
             choices=("paper", "drl_vo"),
         ),
+        "time_penalty": Field(
+            "float", 0.0, "time cost c_t per second of every moving robot step (r -= c_t*dt; not in the paper): "
+            "makes keeping away from the crowd until the time limit cost more than getting through "
+            "(docs/robots.md, the freezing robot); 0 keeps the paper's reward; reward=paper only", minimum=0.0,
+        ),
         "init_log_std": Field("float", -0.5, "initial log standard deviation of the Gaussian robot policy"),
         "v_pref": Field("float", 1.0, "the robot's preferred (maximum) speed in m/s", minimum=0.0, exclusive_minimum=True),
     },
@@ -1056,14 +1061,8 @@ def build_env(recipe: Recipe, networks=None, *, num_envs: int | None = None, see
     env_cfg = recipe.to_dict()["env"]
     seed = recipe.run.seed if seed is None else seed
     device = torch.device(recipe.run.device if device is None else device)
-    kwargs = dict(env_cfg["kwargs"])
-    if env_cfg["human_time_penalty"] > 0:
-        from torchrl_crowd.envs import HUMAN_REWARD
-
-        if "human_reward" in kwargs:
-            raise RecipeError("env.human_time_penalty and env.kwargs.human_reward both set the human reward. Fix: give "
-                              "the time penalty as the sixth value of env.kwargs.human_reward, or drop that key.")
-        kwargs["human_reward"] = replace(HUMAN_REWARD, time_penalty=env_cfg["human_time_penalty"])
+    kwargs = _with_time_penalty(dict(env_cfg["kwargs"]), "human_reward", env_cfg["human_time_penalty"],
+                                "env.human_time_penalty")
     try:
         base = CrowdEnv(
             scenario=env_cfg["scenario"], num_envs=num_envs or env_cfg["num_envs"], n_humans=env_cfg["n_humans"],
@@ -1095,6 +1094,24 @@ def build_env(recipe: Recipe, networks=None, *, num_envs: int | None = None, see
     return env
 
 
+def _with_time_penalty(env_kwargs: dict, reward_key: str, time_penalty: float, field: str) -> dict:
+    """``env_kwargs`` with ``reward_key`` (``human_reward`` / ``robot_reward``) set to the paper's reward
+    plus the time cost ``time_penalty`` when it is > 0.
+
+    Raises:
+        RecipeError: ``env.kwargs`` sets the same reward as well (two sources for one value).
+    """
+    if time_penalty <= 0:
+        return env_kwargs
+    from torchrl_crowd.envs import HUMAN_REWARD, ROBOT_REWARD
+
+    if reward_key in env_kwargs:
+        raise RecipeError(f"{field} and env.kwargs.{reward_key} both set the {reward_key.split('_')[0]} reward. Fix: "
+                          f"give the time penalty as the sixth value of env.kwargs.{reward_key}, or drop that key.")
+    paper = HUMAN_REWARD if reward_key == "human_reward" else ROBOT_REWARD
+    return {**env_kwargs, reward_key: replace(paper, time_penalty=time_penalty)}
+
+
 def build_robot_env(recipe: Recipe, *, num_envs: int | None = None, seed: int | None = None, device: Any = None,
                     scenario: str | None = None, crowd: str | None = None, n_humans: int | None = None):
     """The robot's env of a ``run.learner=robot`` recipe: its crowd drives the humans (see
@@ -1110,6 +1127,11 @@ def build_robot_env(recipe: Recipe, *, num_envs: int | None = None, seed: int | 
     cfg = recipe.to_dict()
     env_cfg, robot_cfg = cfg["env"], cfg["robot"]
     crowd_name = cfg["crowd"]["name"] if crowd is None else crowd
+    if robot_cfg["time_penalty"] > 0 and robot_cfg["reward"] != "paper":
+        raise RecipeError(f"robot.time_penalty={robot_cfg['time_penalty']} adds a time cost to the paper's reward, but "
+                          f"robot.reward={robot_cfg['reward']!r}. Fix: set robot.reward=paper or robot.time_penalty=0.")
+    env_kwargs = _with_time_penalty(dict(env_cfg["kwargs"]), "robot_reward", robot_cfg["time_penalty"],
+                                    "robot.time_penalty")
     try:
         return make_robot_env(
             scenario=env_cfg["scenario"] if scenario is None else scenario, crowd=crowd_name,
@@ -1121,7 +1143,7 @@ def build_robot_env(recipe: Recipe, *, num_envs: int | None = None, seed: int | 
             n_rays=env_cfg["n_rays"], max_range=env_cfg["max_range"], dt=env_cfg["dt"],
             time_limit=env_cfg["time_limit"], on_done=env_cfg["on_done"],
             human_kinematics=env_cfg["human_kinematics"], compile_raycast=env_cfg["compile_raycast"],
-            robot_v_pref=robot_cfg["v_pref"], **env_cfg["kwargs"],
+            robot_v_pref=robot_cfg["v_pref"], **env_kwargs,
         )
     except CrowdMismatchError as err:
         raise RecipeError(f"crowd.name: {crowd_name!r} does not fit this env: {err}") from None
