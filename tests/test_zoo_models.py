@@ -14,7 +14,12 @@ from torchrl_crowd.transforms import CrowdDriver
 # spdiff/* are SPDiff diffusion crowds (their own loader and tests: tests/test_crowds_spdiff.py)
 SHIPPED = [name for name in list_zoo() if not name.startswith("spdiff/")]
 #: minimum success rate on 50 evaluation episodes (the shipped model measures >= 0.95 on 500)
-GUARDS = {"proposed_3c/circle_cross": 0.9}
+GUARDS = {"proposed_3c/circle_cross": 0.9, "proposed_3c_motion/open_room": 0.9, "proposed_3c_motion/circle_cross": 0.9,
+          "proposed_6c_motion/open_room": 0.9}
+#: models whose codes must differ in where people walk: minimum head-on passing-side spread over the codes
+#: (max - min share of right passes; the shipped models measure 1.00 on 20 crossings per code)
+SIDE_GUARDS = {"proposed_3c_motion/open_room": 0.5, "proposed_3c_motion/circle_cross": 0.5,
+               "proposed_6c_motion/open_room": 0.5}
 
 if SHIPPED:
     MODELS = SHIPPED
@@ -67,3 +72,12 @@ def test_success_guard(name):
     crowd = LearnedCrowd.load(name, seed=0)
     result = crowd_success(crowd, episodes=50, seed=0, env_overrides={"compile_raycast": False})
     assert result["success"] >= GUARDS[name], result
+
+
+@pytest.mark.parametrize("name", [m for m in SHIPPED if m in SIDE_GUARDS] or [
+    pytest.param(None, marks=pytest.mark.skip(reason=f"none of {sorted(SIDE_GUARDS)} is in the zoo"))])
+def test_codes_change_the_passing_side(name):
+    from torchrl_crowd.eval import head_on_diversity
+
+    result = head_on_diversity(LearnedCrowd.load(name, seed=0), samples=10, seed=0)
+    assert result["side_spread"] >= SIDE_GUARDS[name], {k: v["right_fraction"] for k, v in result["per_condition"].items()}

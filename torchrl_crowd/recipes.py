@@ -178,7 +178,7 @@ SCHEMA: dict[str, Any] = {
             choices=("paper", "drl_vo"),
         ),
         "time_penalty": Field(
-            "float", 0.0, "time cost c_t per second of every moving robot step (r -= c_t*dt; not in the paper): "
+            "float", 0.0, "time cost c_t per second of every step of the robot's episode (r -= c_t*dt; not in the paper): "
             "makes keeping away from the crowd until the time limit cost more than getting through "
             "(docs/robots.md, the freezing robot); 0 keeps the paper's reward; reward=paper only", minimum=0.0,
         ),
