@@ -211,8 +211,8 @@ def test_robot_time_penalty_reaches_only_the_robot_reward():
     rewards = build_robot_env(penalised).base_env.rewards
     assert rewards["robot"].time_penalty == 0.5 and rewards["robot"].collision == -20.0
     assert rewards["robot"].comfort_distance == 1.0 and rewards["humans"].time_penalty == 0.0
-    with pytest.raises(RecipeError, match="robot.reward=paper"):
-        build_robot_env(load_recipe_dict({**base, "robot": {"time_penalty": 0.5, "reward": "drl_vo"}}))
+    with pytest.raises(RecipeError, match="robot.reward=paper"):  # refused when the recipe loads
+        load_recipe_dict({**base, "robot": {"time_penalty": 0.5, "reward": "drl_vo"}})
     both = load_recipe_dict({**base, "robot": {"time_penalty": 0.5},
                              "env": {**base["env"], "kwargs": {"robot_reward": [10, -20, 1, 2, 0.2]}}})
     with pytest.raises(RecipeError, match="both set the robot reward"):

@@ -504,6 +504,11 @@ def _check_consistency(resolved: dict[str, Any]) -> None:
         if resolved["loss"]["algorithm"] != "happo":
             raise RecipeError("loss.algorithm: the robot is one agent, so HAPPO is PPO; 'ippo' adds nothing. "
                               "Fix: set loss.algorithm=happo.")
+        if resolved["robot"]["time_penalty"] > 0 and resolved["robot"]["reward"] != "paper":
+            raise RecipeError(
+                f"robot.time_penalty={resolved['robot']['time_penalty']} adds a time cost to the paper's reward, but "
+                f"robot.reward={resolved['robot']['reward']!r}. Fix: set robot.reward=paper or robot.time_penalty=0."
+            )
         if resolved["robot"]["network"] == "drl_vo" and resolved["model"]["n_stack"] != 10:
             raise RecipeError(
                 f"model.n_stack: DRL-VO reads a 10-scan lidar history (tiled to its 80 x 80 input), got "
@@ -1061,8 +1066,7 @@ def build_env(recipe: Recipe, networks=None, *, num_envs: int | None = None, see
     env_cfg = recipe.to_dict()["env"]
     seed = recipe.run.seed if seed is None else seed
     device = torch.device(recipe.run.device if device is None else device)
-    kwargs = _with_time_penalty(dict(env_cfg["kwargs"]), "human_reward", env_cfg["human_time_penalty"],
-                                "env.human_time_penalty")
+    kwargs = _with_time_penalty(env_cfg["kwargs"], "human_reward", env_cfg["human_time_penalty"], "env.human_time_penalty")
     try:
         base = CrowdEnv(
             scenario=env_cfg["scenario"], num_envs=num_envs or env_cfg["num_envs"], n_humans=env_cfg["n_humans"],
@@ -1095,14 +1099,14 @@ def build_env(recipe: Recipe, networks=None, *, num_envs: int | None = None, see
 
 
 def _with_time_penalty(env_kwargs: dict, reward_key: str, time_penalty: float, field: str) -> dict:
-    """``env_kwargs`` with ``reward_key`` (``human_reward`` / ``robot_reward``) set to the paper's reward
-    plus the time cost ``time_penalty`` when it is > 0.
+    """A copy of ``env_kwargs`` with ``reward_key`` (``human_reward`` / ``robot_reward``) set to the paper's
+    reward plus the time cost ``time_penalty`` when it is > 0.
 
     Raises:
         RecipeError: ``env.kwargs`` sets the same reward as well (two sources for one value).
     """
     if time_penalty <= 0:
-        return env_kwargs
+        return dict(env_kwargs)
     from torchrl_crowd.envs import HUMAN_REWARD, ROBOT_REWARD
 
     if reward_key in env_kwargs:
@@ -1127,11 +1131,7 @@ def build_robot_env(recipe: Recipe, *, num_envs: int | None = None, seed: int | 
     cfg = recipe.to_dict()
     env_cfg, robot_cfg = cfg["env"], cfg["robot"]
     crowd_name = cfg["crowd"]["name"] if crowd is None else crowd
-    if robot_cfg["time_penalty"] > 0 and robot_cfg["reward"] != "paper":
-        raise RecipeError(f"robot.time_penalty={robot_cfg['time_penalty']} adds a time cost to the paper's reward, but "
-                          f"robot.reward={robot_cfg['reward']!r}. Fix: set robot.reward=paper or robot.time_penalty=0.")
-    env_kwargs = _with_time_penalty(dict(env_cfg["kwargs"]), "robot_reward", robot_cfg["time_penalty"],
-                                    "robot.time_penalty")
+    env_kwargs = _with_time_penalty(env_cfg["kwargs"], "robot_reward", robot_cfg["time_penalty"], "robot.time_penalty")
     try:
         return make_robot_env(
             scenario=env_cfg["scenario"] if scenario is None else scenario, crowd=crowd_name,
