@@ -39,6 +39,9 @@ def test_robot_learns_to_reach_its_goal(tmp_path):
         "env.num_envs=16", "collector.rollout_steps=32", "collector.total_frames=60000", "optim.actor_lr=1e-3",
         "optim.critic_lr=1e-3", "checkpoint.every=50", "logging.success_window=3",
         "robot.init_log_std=-0.5",  # wide noise: the untrained robot rarely arrives, the trained one must
+        # without a time cost this tiny run can learn to keep away until the time limit (the freezing robot,
+        # docs/robots.md) from a one-ulp change of the collision distances; with it, getting through pays
+        "robot.time_penalty=0.5",
     ])
     summary = train(recipe, tmp_path, echo=_quiet)
     rows = list(csv.DictReader(open(tmp_path / "metrics.csv")))

@@ -203,7 +203,7 @@ def pairwise_surface_distance(centers: torch.Tensor, radii: torch.Tensor, presen
     """
     x, y = centers[..., 0], centers[..., 1]  # per coordinate, as point_segment_distance
     dx, dy = x[:, :, None] - x[:, None, :], y[:, :, None] - y[:, None, :]
-    dist = (dx * dx + dy * dy).sqrt() - radii[:, :, None] - radii[:, None, :]
+    dist = (dx * dx + dy * dy).sqrt() - (radii[:, :, None] + radii[:, None, :])  # r_i + r_j == r_j + r_i: exactly symmetric
     n = centers.shape[1]
     valid = present[:, :, None] & present[:, None, :]
     valid = valid & ~torch.eye(n, dtype=torch.bool, device=centers.device)
