@@ -52,11 +52,14 @@ def test_recipes_differ_where_the_paper_says():
     assert (p_rl.latent.n_codes, p_rl.lagrangian.mode, p_rl.env.kwargs["human_v_pref"]) == (0, "none", [0.5, 1.5])
     smoke = load_recipe(RECIPE_DIR / "smoke.yaml")
     assert smoke.env.scenario == "open_room" and 1 <= smoke.env.n_humans <= 2
-    m3, m6 = (load_recipe(RECIPE_DIR / f"{n}.yaml") for n in ("proposed_3c_motion", "proposed_6c_motion"))
-    assert (m3.latent.n_codes, m6.latent.n_codes) == (3, 6)
-    for motion in (m3, m6):  # the paper's method plus the options of docs/training.md
+    m3, m6, pace = (load_recipe(RECIPE_DIR / f"{n}.yaml")
+                    for n in ("proposed_3c_motion", "proposed_6c_motion", "proposed_3c_pace"))
+    assert (m3.latent.n_codes, m6.latent.n_codes, pace.latent.n_codes) == (3, 6, 3)
+    for motion in (m3, m6, pace):  # the paper's method plus the options of docs/training.md
         assert (motion.model.discriminator_input, motion.model.critic_latent) == ("motion", True)
-        assert motion.lagrangian.constraint_states == "episode_return" and motion.env.human_time_penalty == 1.0
+        assert motion.lagrangian.constraint_states == "episode_return"
+    assert (m3.env.human_time_penalty, m6.env.human_time_penalty, pace.env.human_time_penalty) == (1.0, 1.0, 2.0)
+    assert "optimal_tp2-" in pace.lagrangian.stage1_checkpoint  # stage 1 with the same time cost
     assert (p3.model.discriminator_input, p3.model.critic_latent, p3.env.human_time_penalty) == ("feature", False, 0.0)
 
 
