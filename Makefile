@@ -19,9 +19,10 @@ venv: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/torchrl-crowd demo --out runs/demo
 
+# the docs build is not -q: strict mode fails only on the warnings it prints (quiet lets a docstring warning through)
 test: $(STAMP)
 	MALLOC_MMAP_THRESHOLD_=33554432 $(BIN)/python -m pytest -q tests
-	$(BIN)/mkdocs build --strict -q -d site
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict -d site
 
 docs: $(STAMP)
 	$(BIN)/mkdocs build --strict -d site

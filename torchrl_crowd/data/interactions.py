@@ -244,8 +244,8 @@ def validate_interaction_options(options: Mapping[str, Any], *, key_prefix: str 
         Every option, ``None`` kept where it means *off* (or *no limit*).
 
     Raises:
-        ``error`` naming the option and the fix: an unknown option, a wrong type (a bool where a
-        number belongs, a float where an int belongs), a value out of range.
+        error: the given exception type, naming the option and the fix: an unknown option, a wrong
+            type (a bool where a number belongs, a float where an int belongs), a value out of range.
     """
     def name(option: str) -> str:
         return f"{key_prefix}{option}" if key_prefix else f"extract_interactions: {option}"

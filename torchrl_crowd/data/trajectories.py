@@ -221,10 +221,11 @@ def validate_loader_options(
         error: the exception type to raise (an eval recipe passes its ``RecipeError``).
 
     Raises:
-        ``error`` naming the option, the value and the fix: an unknown format, a non-positive or
-        non-numeric ``frame_rate`` / ``length_unit``, ``columns`` / ``delimiter`` with a format other
-        than ``"csv"``, a ``columns`` mapping that does not map ``id``, ``x``, ``y`` and exactly one of
-        ``frame`` / ``time``, a ``frame`` column without ``frame_rate`` or a ``time`` column with one.
+        error: the given exception type, naming the option, the value and the fix: an unknown format,
+            a non-positive or non-numeric ``frame_rate`` / ``length_unit``, ``columns`` / ``delimiter``
+            with a format other than ``"csv"``, a ``columns`` mapping that does not map ``id``, ``x``,
+            ``y`` and exactly one of ``frame`` / ``time``, a ``frame`` column without ``frame_rate`` or
+            a ``time`` column with one.
     """
     def name(option: str) -> str:
         return f"{key_prefix}{option}" if key_prefix else f"load_trajectories: {option}"
