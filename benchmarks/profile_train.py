@@ -66,7 +66,8 @@ def main() -> None:
     except RecipeError:  # no stage-1 run here: a fixed V* keeps the rest of the loop identical
         recipe = load_recipe(args.recipe, [*overrides, "lagrangian.v_star=5.0"])
         stage1_note = "lagrangian.v_star=5.0 (no stage-1 run found; its critic pass is not profiled)"
-    agent_steps = recipe.env.num_envs * recipe.collector.rollout_steps * recipe.env.n_humans
+    learning_agents = 1 if recipe.run.learner == "robot" else recipe.env.n_humans  # the robot, or every human
+    agent_steps = recipe.env.num_envs * recipe.collector.rollout_steps * learning_agents
     print(f"recipe {args.recipe}: {recipe.env.scenario}, {recipe.env.n_humans} humans, B={recipe.env.num_envs}, "
           f"T={recipe.collector.rollout_steps}, ppo_epochs={recipe.optim.ppo_epochs}, "
           f"minibatches={recipe.optim.num_minibatches}, threads={args.threads}, chunk rows={args.chunk_rows}; "

@@ -255,6 +255,14 @@ def test_episode_return_constraint_compares_measured_returns(tmp_path):
     rows = [r for r in csv.DictReader(open(tmp_path / "p3" / "metrics.csv")) if r["episode_return"] not in ("", "nan")]
     assert rows, "no episode finished in the stage-2 run"
     lam = 1.0
+    # J* alone: the stage-1 networks are not built in this mode
+    from torchrl_crowd.train import StageOneCritic
+
+    j_only = StageOneCritic(stage1 / "checkpoints" / "last.pt", load_recipe(RECIPES / "proposed_3c.yaml", args),
+                            torch.device("cpu"), critic=False)
+    assert j_only.networks is None and j_only.episode_return == pytest.approx(j_star)
+    with pytest.raises(RuntimeError, match="critic=False"):
+        j_only.start_values(None, None)
     for row in rows:  # λ integrates 0.5 · (0.9 · J* − J) clamped to [0, lambda_max]: both sides are measured
         assert float(row["v_star"]) == pytest.approx(j_star, rel=1e-5)
         assert float(row["v_main"]) == pytest.approx(float(row["episode_return"]), rel=1e-5)

@@ -157,16 +157,21 @@ class StageOneCritic:
     hidden state at the end of one batch is the state entering the next (``self.hidden``), which
     keeps V* exact across iterations (and it is saved in checkpoints).
 
+    With ``lagrangian.constraint_states=episode_return`` no critic enters the constraint: the
+    checkpoint is then only checked and read for J* (``critic=False``), and no network is built.
+
     Args:
         checkpoint: path of the stage-1 checkpoint.
         recipe: the current recipe (the scan / crowd settings must match stage 1's).
         device: device of the networks.
+        critic: build the stage-1 encoder and critic (``False``: ``networks`` is ``None`` and only
+            ``episode_return`` is read, by :func:`stage1_episode_return`).
 
     Raises:
         RecipeError: the stage-1 run used another crowd size, scan or stacking.
     """
 
-    def __init__(self, checkpoint: Path, recipe: Recipe, device: torch.device):
+    def __init__(self, checkpoint: Path, recipe: Recipe, device: torch.device, critic: bool = True):
         state = Checkpointer.load(checkpoint, map_location=device)
         stage1 = load_recipe_dict(state["recipe"], source=str(checkpoint))
         for key in ("env.scenario", "env.n_humans", "env.n_rays", "env.max_range", "model.n_stack"):
@@ -176,18 +181,26 @@ class StageOneCritic:
                     f"this recipe has {key}={recipe.get(key)!r}; its critic cannot value these states. "
                     f"Fix: train optimal.yaml with {key}={recipe.get(key)!r} first, or set lagrangian.v_star=NUMBER."
                 )
-        self.networks = build_networks(stage1, device=device)
-        self.networks.load_state_dict(state["model"])
-        self.networks.requires_grad_(False)
+        self.networks = None
+        if critic:
+            self.networks = build_networks(stage1, device=device)
+            self.networks.load_state_dict(state["model"])
+            self.networks.requires_grad_(False)
         self.path = Path(checkpoint)
         self.hidden: torch.Tensor | None = None  # [B, n, 1, H] entering the next batch
-        self.episode_return: float | None = None  # J* of lagrangian.constraint_states=episode_return
+        # J* of lagrangian.constraint_states=episode_return
+        self.episode_return: float | None = None if critic else stage1_episode_return(self.path)
+
+    def _require_critic(self) -> None:
+        if self.networks is None:
+            raise RuntimeError(f"StageOneCritic({self.path}) was built with critic=False: it holds J*, not V*.")
 
     @torch.no_grad()
     def values(self, batch: TensorDictBase) -> torch.Tensor:
         """V_main of the stage-1 critic ``[B, T, n, 1]`` on the batch's observations."""
         from torchrl.modules import set_recurrent_mode
 
+        self._require_critic()
         encoder = self.networks.encoder
         group = batch.get(G)
         td = _observations(batch, batch.get("is_init"))
@@ -217,6 +230,7 @@ class StageOneCritic:
         """
         from torchrl.modules import set_recurrent_mode
 
+        self._require_critic()
         selected = batch[start]
         td = _observations(selected, torch.ones(*selected.batch_size, 1, dtype=torch.bool, device=start.device))
         with set_recurrent_mode(False):
@@ -384,9 +398,8 @@ def build_crowd_learner(recipe: Recipe, device: torch.device, seed: int) -> Lear
     n_codes, mode = recipe.latent.n_codes, recipe.lagrangian.mode
     # V* source first: a missing stage-1 run fails before anything expensive.
     stage1_path = resolve_stage1_checkpoint(recipe)
-    stage1 = StageOneCritic(stage1_path, recipe, device) if stage1_path is not None else None
-    if stage1 is not None and recipe.lagrangian.constraint_states == "episode_return":
-        stage1.episode_return = stage1_episode_return(stage1_path)
+    critic = recipe.lagrangian.constraint_states != "episode_return"  # measured returns need no stage-1 critic
+    stage1 = StageOneCritic(stage1_path, recipe, device, critic=critic) if stage1_path is not None else None
     networks = build_networks(recipe, device=device)
     latent_generator = torch.Generator(device=device).manual_seed(seed + 1)
     env = build_env(recipe, networks, seed=seed, latent_generator=latent_generator, device=device)
