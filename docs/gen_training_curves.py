@@ -14,6 +14,7 @@ success rate reached 0.9.
 from __future__ import annotations
 
 import csv
+import statistics
 import sys
 from pathlib import Path
 
@@ -69,8 +70,8 @@ def summary_rows(label: str, run_dirs: list[str], runs: list[dict[str, list[floa
         for key in panels:
             values = [v for v in metrics[key][-tail:] if v == v]
             cells.append(f"{sum(values) / len(values):.3f}" if values else "—")
-        lam = sorted(v for v in metrics.get("lambda", []) if v == v)
-        cells.append(f"{lam[len(lam) // 2]:.2f}" if lam else "—")
+        lam = [v for v in metrics.get("lambda", []) if v == v]
+        cells.append(f"{statistics.median(lam):.2f}" if lam else "—")
         first = next((f for f, s in zip(metrics["frames"], metrics.get("success_rate", [])) if s >= 0.9), None)
         cells.append(f"{first:,.0f}" if first is not None else "never")
         rows.append("| " + " | ".join(cells) + " |")
@@ -115,8 +116,14 @@ def main(argv: list[str]) -> int:
         ax.grid(alpha=0.3)
         if key in RATES:
             ax.set_ylim(0, 1.02)
-    axes[0].legend(fontsize=8)
-    fig.tight_layout()
+    handles, labels = axes[0].get_legend_handles_labels()
+    if len(labels) <= 3:
+        axes[0].legend(fontsize=8)
+        fig.tight_layout()
+    else:  # many arms: one legend under the panels, where it hides no curve
+        rows = -(-len(labels) // 3)
+        fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=8, frameon=False)
+        fig.tight_layout(rect=(0, 0.06 * rows + 0.02, 1, 1))
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=130)
     print(f"wrote {out}")
