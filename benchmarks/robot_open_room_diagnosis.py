@@ -15,7 +15,6 @@ actions, env seed 0 for every row.
 from __future__ import annotations
 
 import argparse
-import time
 
 import torch
 
@@ -38,7 +37,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
 
-    from torchrl_crowd.eval.runner import evaluate_robot
+    from torchrl_crowd.eval.table2 import _evaluate_cell  # one Table II cell: env, seeding, evaluation
     from torchrl_crowd.robots.policy import RobotPolicy
     from torchrl_crowd.scenarios.open_room import OpenRoom
 
@@ -48,17 +47,13 @@ def main() -> None:
     for name in args.robots:
         policy = RobotPolicy.load(name)
         for label, room in ROOMS:
-            tic = time.perf_counter()
-            env = policy.make_env(scenario=OpenRoom(**room), crowd=args.crowd, n_humans=args.n_humans,
-                                  num_envs=args.num_envs, seed=0)
-            torch.manual_seed(0)  # a sampling crowd draws from the global RNG
-            summary = evaluate_robot(env, policy, args.episodes)
-            env.close()
-            timeout = 1.0 - summary.success_rate - summary.collision_rate
+            entry = {"scenario": OpenRoom(**room), "n_humans": args.n_humans}
+            summary, seconds = _evaluate_cell(policy, entry, args.crowd, args.num_envs, 0, "cpu", args.episodes,
+                                              where=f"{name} in {label}")
             nt = summary.navigation_time_mean
             nt_text = f"{nt:.2f}" if nt == nt else "—"  # NaN: no episode reached its goal
-            print(f"| {name} | {label} | {summary.success_rate:.3f} | {summary.collision_rate:.3f} | {timeout:.3f} | "
-                  f"{nt_text} |  <!-- {time.perf_counter() - tic:.0f} s -->", flush=True)
+            print(f"| {name} | {label} | {summary.success_rate:.3f} | {summary.collision_rate:.3f} | "
+                  f"{summary.timeout_rate:.3f} | {nt_text} |  <!-- {seconds:.0f} s -->", flush=True)
 
 
 if __name__ == "__main__":

@@ -91,16 +91,17 @@ def main(argv: list[str]) -> int:
     table = ["| label | run | " + " | ".join(f"{key} (last 10)" for key in panels) + " | median λ | first frames at success ≥ 0.9 |",
              "|" + "---|" * (len(panels) + 4)]
     for spec in argv[1:]:
-        label, run_dirs = spec.rsplit("=", 1)
+        label, joined = spec.rsplit("=", 1)
+        run_dirs = joined.split(",")
         runs = []
-        for run_dir in run_dirs.split(","):
+        for run_dir in run_dirs:
             metrics = read_metrics(Path(run_dir))
             missing = [key for key in panels if key not in metrics]
             if missing:
                 print(f"{run_dir}/metrics.csv has no column(s) {missing}; columns: {sorted(metrics)}", file=sys.stderr)
                 return 2
             runs.append(metrics)
-        table += summary_rows(label, run_dirs.split(","), runs, panels)
+        table += summary_rows(label, run_dirs, runs, panels)
         if len(runs) > 1:
             label = f"{label} (mean ± std, {len(runs)} seeds)"
         for ax, key in zip(axes, panels):

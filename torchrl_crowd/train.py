@@ -189,7 +189,7 @@ class StageOneCritic:
         self.path = Path(checkpoint)
         self.hidden: torch.Tensor | None = None  # [B, n, 1, H] entering the next batch
         # J* of lagrangian.constraint_states=episode_return
-        self.episode_return: float | None = None if critic else stage1_episode_return(self.path)
+        self.episode_return: float | None = None if critic else _stage1_window_return(state, self.path)
 
     def _require_critic(self) -> None:
         if self.networks is None:
@@ -245,8 +245,12 @@ def stage1_episode_return(checkpoint: Path) -> float:
     Raises:
         RecipeError: the checkpoint holds no finished episodes to average.
     """
-    window = Checkpointer.load(checkpoint, map_location="cpu").get("window") or []
-    value = _window_return(window)
+    return _stage1_window_return(Checkpointer.load(checkpoint, map_location="cpu"), checkpoint)
+
+
+def _stage1_window_return(saved: dict, checkpoint: Path) -> float:
+    """J* of a loaded stage-1 checkpoint ``saved`` (read from ``checkpoint``, named in the error)."""
+    value = _window_return(saved.get("window") or [])
     if not math.isfinite(value):
         raise RecipeError(
             f"lagrangian.constraint_states=episode_return: the stage-1 checkpoint {checkpoint} holds no finished "
