@@ -220,3 +220,30 @@ def test_robot_time_penalty_reaches_only_the_robot_reward():
                              "env": {**base["env"], "kwargs": {"robot_reward": [10, -20, 1, 2, 0.2]}}})
     with pytest.raises(RecipeError, match="both set the robot reward"):
         build_robot_env(both)
+
+
+def test_room_randomization_applies_to_training_envs_only_and_is_validated():
+    from torchrl_crowd.recipes import build_env, build_robot_env
+    from torchrl_crowd.scenarios import RoomJitter, SquareCross
+
+    robot = {"run": {"learner": "robot"}, "env": {"scenario": "square_cross", "n_humans": 2, "num_envs": 2, "n_rays": 16,
+                                                  "wall_shift": 1.0, "open_fraction": 0.5,
+                                                  "kwargs": {"scenario_kwargs": {"width": 4.0}}},
+             "crowd": {"name": "constant_velocity"}, "latent": {"n_codes": 0}, "lagrangian": {"mode": "none"},
+             "model": {"n_stack": 3}}
+    recipe = load_recipe_dict(robot)
+    trained = build_robot_env(recipe, training=True).base_env.scenario
+    assert isinstance(trained, RoomJitter) and trained.base.width == 4.0  # scenario_kwargs reach the wrapped room
+    assert (trained.max_shift, trained.open_fraction) == (1.0, 0.5)
+    assert isinstance(build_robot_env(recipe).base_env.scenario, SquareCross)  # evaluation keeps the room
+    plain_room = load_recipe_dict({**robot, "env": {**robot["env"], "kwargs": {}}})
+    tested_elsewhere = build_robot_env(plain_room, training=True, scenario="circle_cross").base_env.scenario
+    assert tested_elsewhere.name == "circle_cross" and not isinstance(tested_elsewhere, RoomJitter)
+    crowd = {"env": {"scenario": "circle_cross", "n_humans": 2, "num_envs": 2, "n_rays": 16, "wall_shift": 0.5},
+             "model": {"pool_bins": 16}, "latent": {"n_codes": 0}, "lagrangian": {"mode": "none"}}
+    assert isinstance(build_env(load_recipe_dict(crowd), training=True).base_env.scenario, RoomJitter)
+    assert not isinstance(build_env(load_recipe_dict(crowd)).base_env.scenario, RoomJitter)
+    with pytest.raises(RecipeError, match="open_fraction"):
+        load_recipe_dict({**crowd, "env": {**crowd["env"], "open_fraction": 2.0}})
+    with pytest.raises(RecipeError, match="env.wall_shift / env.open_fraction: RoomJitter needs a room of 4 walls"):
+        load_recipe_dict({**crowd, "env": {**crowd["env"], "scenario": "open_room"}})

@@ -105,3 +105,48 @@ def test_replay_initial_velocities_reach_the_env():
     assert torch.allclose(td["world", "velocity"], vel)
     with pytest.raises(ValueError, match="velocities must be"):
         Replay(**tensors, velocities=torch.zeros(1, 3, 2))
+
+
+def test_room_jitter_moves_each_wall_outward_within_the_shift_and_keeps_starts():
+    base = SquareCross()
+    jitter = scenarios.RoomJitter(base, max_shift=1.5)
+    eps = jitter.sample(256, 4, True, torch.Generator().manual_seed(3), "cpu")
+    plain = base.sample(256, 4, True, torch.Generator().manual_seed(3), "cpu")
+    # the same generator draws the same starts and goals first: the wrapped scenario's episodes are kept
+    assert torch.equal(eps.start, plain.start) and torch.equal(eps.goal, plain.goal)
+    points = eps.walls.flatten(1, 2)
+    lo, hi = points.amin(1), points.amax(1)
+    half = torch.tensor([base.width / 2, base.height / 2])
+    out_lo, out_hi = -half - lo, hi - half  # [B, 2] outward moves of left/bottom and right/top walls
+    moves = torch.cat((out_lo, out_hi), dim=1)
+    assert moves.min() >= 0 and moves.max() <= 1.5 + 1e-5
+    assert moves.std() > 0.3  # drawn per wall and episode, not one shift for all
+    assert torch.allclose(eps.walls[:, :, 1], eps.walls.roll(-1, dims=1)[:, :, 0])  # the walls still close the room
+
+
+def test_room_jitter_open_episodes_put_every_wall_beyond_the_scan_range():
+    from torchrl_crowd.envs import CrowdEnv
+
+    env = CrowdEnv(scenario=scenarios.RoomJitter(CircleCross(), open_fraction=1.0), num_envs=4, n_humans=3, robot=True,
+                   n_rays=90, max_range=6.0, seed=0)
+    td = env.reset()
+    ranges = td["robot", "observation", "scan"]
+    human_free = ranges >= 6.0 - 1e-4
+    assert human_free.float().mean() > 0.8  # only the 3 humans' discs return less than max_range
+    plain = CrowdEnv(scenario="circle_cross", num_envs=4, n_humans=0, robot=True, n_rays=90, max_range=6.0, seed=0)
+    assert (plain.reset()["robot", "observation", "scan"] < 6.0 - 1e-4).float().mean() > 0.5  # the 8 m room's walls
+
+
+def test_room_jitter_refuses_bad_values_and_rooms_that_are_not_rectangles():
+    with pytest.raises(ValueError, match="max_shift"):
+        scenarios.RoomJitter(SquareCross(), max_shift=-1.0)
+    with pytest.raises(ValueError, match="open_fraction"):
+        scenarios.RoomJitter(SquareCross(), open_fraction=1.5)
+    with pytest.raises(TypeError, match="Scenario"):
+        scenarios.RoomJitter("square_cross")
+    with pytest.raises(ValueError, match="4 walls"):
+        scenarios.RoomJitter(OpenRoom(), max_shift=1.0).sample(2, 2, False, torch.Generator(), "cpu")
+    slanted = torch.tensor([[[0.0, 0.0], [4.0, 1.0]], [[4.0, 1.0], [4.0, 4.0]], [[4.0, 4.0], [0.0, 4.0]], [[0.0, 4.0], [0.0, 0.0]]])
+    room = Room(slanted, start_regions=[[1.0, 1.5, 3.0, 3.5]], goal_regions=[[1.0, 1.5, 3.0, 3.5]], clearance=0.3)
+    with pytest.raises(ValueError, match="axis-aligned"):
+        scenarios.RoomJitter(room, max_shift=1.0).sample(2, 1, False, torch.Generator(), "cpu")

@@ -121,3 +121,16 @@ def test_drl_vo_robot_trains_with_its_reward_and_resumes(tmp_path):
     batch_reward_terms = RobotPolicy.load(tmp_path).make_env(num_envs=2).rollout(3).get(
         ("next", "robot", "info", "drl_vo_reward_vo"))
     assert batch_reward_terms.shape == (2, 3, 1, 1)
+
+
+def test_the_runner_trains_in_the_randomized_room_and_evaluates_in_the_plain_one():
+    from torchrl_crowd.recipes import build_robot_env
+    from torchrl_crowd.scenarios import RoomJitter, SquareCross
+    from torchrl_crowd.train import build_robot_learner
+
+    recipe = load_recipe(ROBOT_RECIPES / "dmca_sfm_c_room_jitter.yaml",
+                         overrides=["env.num_envs=4", "env.n_rays=64", "model.pool_bins=32"])
+    learner = build_robot_learner(recipe, torch.device("cpu"), seed=0)
+    assert isinstance(learner.env.base_env.scenario, RoomJitter)
+    assert learner.env.base_env.scenario.max_shift == 2.5 and learner.env.base_env.scenario.open_fraction == 0.2
+    assert type(build_robot_env(recipe).base_env.scenario) is SquareCross

@@ -91,10 +91,10 @@ class WorkerEnv:
         num_envs = recipe.env.num_envs // self.num_workers
         torch.manual_seed(self.seed + 2)  # the worker's action noise: distinct per worker, reproducible per seed
         if recipe.run.learner == "robot":
-            return build_robot_env(recipe, num_envs=num_envs, seed=self.seed)
+            return build_robot_env(recipe, num_envs=num_envs, seed=self.seed, training=True)
         # the networks only lend their GRU primer; the policy itself comes from the learner
         networks = build_networks(recipe, device=recipe.run.device)
-        return build_env(recipe, networks, num_envs=num_envs, seed=self.seed)
+        return build_env(recipe, networks, num_envs=num_envs, seed=self.seed, training=True)
 
 
 class WorkerCollection:

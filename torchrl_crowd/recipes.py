@@ -135,6 +135,15 @@ SCHEMA: dict[str, Any] = {
             "float", 0.0, "time cost c_t per second of every walking human step (r -= c_t*dt; not in the paper, "
             "whose r_main has no time cost beyond the discount): 0 keeps the paper's reward", minimum=0.0,
         ),
+        "wall_shift": Field(
+            "float", 0.0, "training only: largest outward move (m) of each wall of the scenario's rectangular room, "
+            "drawn per wall and episode (scenarios.RoomJitter; evaluation keeps the room): 0 keeps the room",
+            minimum=0.0,
+        ),
+        "open_fraction": Field(
+            "float", 0.0, "training only: share of episodes whose walls are moved out of scan range (an open room; "
+            "scenarios.RoomJitter)", minimum=0.0, maximum=1.0,
+        ),
         "kwargs": Field("mapping", {}, "extra keyword arguments of CrowdEnv (validated by CrowdEnv)"),
     },
     "model": {
@@ -463,6 +472,12 @@ def _check_scenario(resolved: Mapping[str, Any]) -> None:
         raise RecipeError(f"env.kwargs.scenario_kwargs: scenario {env['scenario']!r} rejected {dict(options)} ({err}). "
                           "Fix: remove or correct the option.") from None
     robot = resolved["run"]["learner"] == "robot"
+    if env["wall_shift"] > 0 or env["open_fraction"] > 0:
+        try:
+            scenarios.RoomJitter(scenario, env["wall_shift"], env["open_fraction"]).sample(
+                1, min(env["n_humans"], scenario.capacity(robot)), robot, torch.Generator().manual_seed(0), "cpu")
+        except ValueError as err:
+            raise RecipeError(f"env.wall_shift / env.open_fraction: {err}") from None
     try:
         scenario.check_humans(env["n_humans"], robot)
     except ValueError as err:
@@ -1033,7 +1048,7 @@ def build_networks(recipe: "Recipe", device: Any = None) -> CrowdNetworks:
 
 
 def build_env(recipe: Recipe, networks=None, *, num_envs: int | None = None, seed: int | None = None,
-              latent_generator=None, fixed_code=None, device: Any = None):
+              latent_generator=None, fixed_code=None, device: Any = None, training: bool = False):
     """The training env of a recipe: ``CrowdEnv`` + ``InitTracker`` + the condition (``LatentCode`` or ``Condition``)
     + ``ScanStack`` + GRU primer.
 
@@ -1051,6 +1066,7 @@ def build_env(recipe: Recipe, networks=None, *, num_envs: int | None = None, see
         latent_generator: ``torch.Generator`` of the latent / condition draws (default: a new one seeded from the seed).
         fixed_code: give every human this code instead of a random one (rollouts of one behaviour).
         device: env device (default ``run.device``).
+        training: the training runner's env: apply ``env.wall_shift`` / ``env.open_fraction`` (evaluation keeps the room).
 
     Returns:
         ``torchrl.envs.TransformedEnv`` with a ``base_env`` of type ``CrowdEnv``.
@@ -1067,9 +1083,10 @@ def build_env(recipe: Recipe, networks=None, *, num_envs: int | None = None, see
     seed = recipe.run.seed if seed is None else seed
     device = torch.device(recipe.run.device if device is None else device)
     kwargs = _with_time_penalty(env_cfg["kwargs"], "human_reward", env_cfg["human_time_penalty"], "env.human_time_penalty")
+    scenario, kwargs = _scenario(env_cfg, kwargs, training)
     try:
         base = CrowdEnv(
-            scenario=env_cfg["scenario"], num_envs=num_envs or env_cfg["num_envs"], n_humans=env_cfg["n_humans"],
+            scenario=scenario, num_envs=num_envs or env_cfg["num_envs"], n_humans=env_cfg["n_humans"],
             robot=False, device=device, seed=seed, n_rays=env_cfg["n_rays"], max_range=env_cfg["max_range"],
             dt=env_cfg["dt"], time_limit=env_cfg["time_limit"], on_done=env_cfg["on_done"],
             human_kinematics=env_cfg["human_kinematics"], learning_groups=("humans",),
@@ -1098,6 +1115,19 @@ def build_env(recipe: Recipe, networks=None, *, num_envs: int | None = None, see
     return env
 
 
+def _scenario(env_cfg: Mapping[str, Any], env_kwargs: dict, training: bool) -> tuple[Any, dict]:
+    """``(scenario, env_kwargs)`` for ``CrowdEnv``: the recipe's scenario name, or — for a training env with
+    ``env.wall_shift`` / ``env.open_fraction`` set — a :class:`~torchrl_crowd.scenarios.RoomJitter` around it
+    (``scenario_kwargs`` then go to the wrapped scenario and leave ``env_kwargs``)."""
+    if not training or (env_cfg["wall_shift"] <= 0 and env_cfg["open_fraction"] <= 0):
+        return env_cfg["scenario"], env_kwargs
+    from torchrl_crowd import scenarios
+
+    kwargs = dict(env_kwargs)
+    base = scenarios.get(env_cfg["scenario"], **(kwargs.pop("scenario_kwargs", None) or {}))
+    return scenarios.RoomJitter(base, env_cfg["wall_shift"], env_cfg["open_fraction"]), kwargs
+
+
 def _with_time_penalty(env_kwargs: dict, reward_key: str, time_penalty: float, field: str) -> dict:
     """A copy of ``env_kwargs`` with ``reward_key`` (``human_reward`` / ``robot_reward``) set to the paper's
     reward plus the time cost ``time_penalty`` when it is > 0.
@@ -1117,10 +1147,12 @@ def _with_time_penalty(env_kwargs: dict, reward_key: str, time_penalty: float, f
 
 
 def build_robot_env(recipe: Recipe, *, num_envs: int | None = None, seed: int | None = None, device: Any = None,
-                    scenario: str | None = None, crowd: str | None = None, n_humans: int | None = None):
+                    scenario: str | None = None, crowd: str | None = None, n_humans: int | None = None,
+                    training: bool = False):
     """The robot's env of a ``run.learner=robot`` recipe: its crowd drives the humans (see
     :func:`torchrl_crowd.robots.make_robot_env`); ``scenario`` / ``crowd`` / ``n_humans`` override the
-    recipe's for testing the trained robot elsewhere.
+    recipe's for testing the trained robot elsewhere. ``training=True`` (the runner's env) applies
+    ``env.wall_shift`` / ``env.open_fraction`` to the recipe's scenario; evaluation envs keep the room.
 
     Raises:
         RecipeError: the env refuses a value, or the crowd is unknown or does not match the env (the message
@@ -1132,9 +1164,11 @@ def build_robot_env(recipe: Recipe, *, num_envs: int | None = None, seed: int | 
     env_cfg, robot_cfg = cfg["env"], cfg["robot"]
     crowd_name = cfg["crowd"]["name"] if crowd is None else crowd
     env_kwargs = _with_time_penalty(env_cfg["kwargs"], "robot_reward", robot_cfg["time_penalty"], "robot.time_penalty")
+    if scenario is None:
+        scenario, env_kwargs = _scenario(env_cfg, env_kwargs, training)
     try:
         return make_robot_env(
-            scenario=env_cfg["scenario"] if scenario is None else scenario, crowd=crowd_name,
+            scenario=scenario, crowd=crowd_name,
             n_humans=env_cfg["n_humans"] if n_humans is None else n_humans,
             num_envs=num_envs or env_cfg["num_envs"], network=robot_cfg["network"], n_stack=cfg["model"]["n_stack"],
             reward=robot_cfg["reward"], seed=recipe.run.seed if seed is None else seed,

@@ -406,7 +406,7 @@ def build_crowd_learner(recipe: Recipe, device: torch.device, seed: int) -> Lear
     stage1 = StageOneCritic(stage1_path, recipe, device, critic=critic) if stage1_path is not None else None
     networks = build_networks(recipe, device=device)
     latent_generator = torch.Generator(device=device).manual_seed(seed + 1)
-    env = build_env(recipe, networks, seed=seed, latent_generator=latent_generator, device=device)
+    env = build_env(recipe, networks, seed=seed, latent_generator=latent_generator, device=device, training=True)
     discriminator_loss = DiscriminatorLoss(networks.discriminator, group=G) if n_codes else None
     loss = _happo_loss(recipe, networks, G, discriminator_loss)
     # f_β is trained by the actor loss and L_ce (eq. 6): one optimizer, the discriminator with its own rate.
@@ -432,7 +432,7 @@ def build_robot_learner(recipe: Recipe, device: torch.device, seed: int) -> Lear
     from torchrl_crowd.robots import RobotNetworks
 
     networks = RobotNetworks.from_recipe(recipe, device=device)
-    env = build_robot_env(recipe, seed=seed, device=device)
+    env = build_robot_env(recipe, seed=seed, device=device, training=True)
     loss = _happo_loss(recipe, networks, ROBOT)
     return Learner(
         group=ROBOT, networks=networks, env=env, loss=loss, n_agents=1,

@@ -1,11 +1,12 @@
 """Scenarios: rooms and how agents' starts and goals are drawn. Usable by name (:func:`get`) or as objects."""
 from __future__ import annotations
 
-from .base import Episodes, Scenario, rectangle_walls
+from .base import Episodes, Scenario, box_walls, rectangle_walls
 from .circle_cross import CircleCross
 from .open_room import OpenRoom
 from .replay import Replay
 from .room import Room
+from .room_jitter import RoomJitter
 from .square_cross import SquareCross
 
 #: scenario name -> class (built with its defaults by :func:`get`)
@@ -27,4 +28,4 @@ def get(name: str | Scenario, **kwargs) -> Scenario:
     return REGISTRY[name](**kwargs)
 
 
-__all__ = ["Episodes", "Scenario", "CircleCross", "SquareCross", "OpenRoom", "Room", "Replay", "get", "REGISTRY", "rectangle_walls"]
+__all__ = ["Episodes", "Scenario", "CircleCross", "SquareCross", "OpenRoom", "Room", "RoomJitter", "Replay", "get", "REGISTRY", "rectangle_walls", "box_walls"]

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import torch
 
-__all__ = ["Episodes", "Scenario", "rectangle_walls", "sample_with_clearance"]
+__all__ = ["Episodes", "Scenario", "box_walls", "rectangle_walls", "sample_with_clearance"]
 
 
 @dataclass
@@ -107,9 +107,17 @@ class Scenario(ABC):
 
 def rectangle_walls(half_x: float, half_y: float, device=None) -> torch.Tensor:
     """The 4 walls of an axis-aligned room centred at the origin: ``[4, 2, 2]``."""
-    c = [(-half_x, -half_y), (half_x, -half_y), (half_x, half_y), (-half_x, half_y)]
-    segs = [[c[i], c[(i + 1) % 4]] for i in range(4)]
-    return torch.tensor(segs, dtype=torch.float32, device=device)
+    half = torch.tensor([[half_x, half_y]], dtype=torch.float32, device=device)
+    return box_walls(-half, half)[0]
+
+
+def box_walls(lo: torch.Tensor, hi: torch.Tensor) -> torch.Tensor:
+    """The 4 walls of axis-aligned rooms with corners ``lo`` and ``hi`` ``[B, 2]``: ``[B, 4, 2, 2]``
+    (bottom, right, top, left; each from one corner to the next counter-clockwise)."""
+    x0, y0, x1, y1 = lo[:, 0], lo[:, 1], hi[:, 0], hi[:, 1]
+    corners = torch.stack((torch.stack((x0, y0), -1), torch.stack((x1, y0), -1),
+                           torch.stack((x1, y1), -1), torch.stack((x0, y1), -1)), dim=1)  # [B, 4, 2]
+    return torch.stack((corners, corners.roll(-1, dims=1)), dim=2)
 
 
 def _min_pair_distance(points: torch.Tensor) -> torch.Tensor:

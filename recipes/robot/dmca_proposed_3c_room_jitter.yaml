@@ -1,0 +1,7 @@
+# DMCA among Proposed(3C) humans in square_cross, with the room randomized during training (not in the paper):
+# as dmca_sfm_c_room_jitter.yaml, the crowd of dmca_proposed_3c.yaml.
+#   torchrl-crowd train recipes/robot/dmca_proposed_3c_room_jitter.yaml run.seed=S run.max_iterations=60
+base: dmca_sfm_c_room_jitter.yaml
+run:
+  name: dmca_proposed_3c_room_jitter
+crowd: proposed_3c/square_cross   # z drawn per human and episode, actions sampled as in the crowd's training
