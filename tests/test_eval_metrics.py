@@ -89,6 +89,25 @@ def test_collisions_count_contact_onsets_between_valid_agents():
         count_collisions(positions, torch.tensor([0.3]))
 
 
+def test_swept_collisions_catch_a_pass_between_two_samples():
+    # two discs of radius 0.3 swap places between two samples 1.6 m apart: no sample shows an overlap
+    positions = torch.tensor([[[-0.8, 0.0], [0.8, 0.0]], [[0.8, 0.0], [-0.8, 0.0]], [[2.4, 0.0], [-2.4, 0.0]]]).double()
+    radii = torch.tensor([0.3, 0.3], dtype=torch.float64)
+    assert count_collisions(positions, radii).item() == 0
+    assert count_collisions(positions, radii, swept=True).item() == 1
+    # passing 0.7 m apart laterally (more than 2 × 0.3) is no contact, swept or not
+    apart = positions.clone()
+    apart[:, 1, 1] = 0.7
+    assert count_collisions(apart, radii, swept=True).item() == 0
+    # the interval counts only when both agents are valid at both of its ends
+    valid = torch.ones(3, 2, dtype=torch.bool)
+    valid[0, 1] = False
+    assert count_collisions(positions, radii, valid, swept=True).item() == 0
+    # an overlap at the samples is counted once, swept or not
+    meet = torch.tensor([[[-1.0, 0.0], [1.0, 0.0]], [[-0.2, 0.0], [0.2, 0.0]], [[-0.1, 0.0], [0.1, 0.0]]]).double()
+    assert count_collisions(meet, radii).item() == count_collisions(meet, radii, swept=True).item() == 1
+
+
 def test_min_separation_per_agent():
     a = _walk((-2, 0.0), (1, 0), 5)
     b = _walk((2, 1.0), (-1, 0), 5)  # closest at t = 2: both at x = 0, 1 m apart

@@ -86,6 +86,15 @@ def test_events_after_the_real_arrival_are_not_counted():
     assert result.collided[0].all() and not result.collided[1].any()
 
 
+def test_a_pass_through_between_two_simulation_steps_counts_as_a_collision():
+    # head-on at 2 m/s each with 0.4 s steps: the discs (r = 0.3) are 0.8 m apart before and after the
+    # step in which they cross, so only the env's closest-approach test sees the contact
+    episodes = _episodes([[[-1.2, 0.0], [1.2, 0.0]]], [[[2.8, 0.0], [-2.8, 0.0]]], [[5, 5]], v_pref=2.0)
+    result = replay_episodes(episodes, ConstantVelocity(), samples=1, sim_dt=0.4)
+    assert result.collisions.tolist() == [[1]]
+    assert result.collided[0].all()
+
+
 def test_padding_slots_stay_inactive():
     episodes = _episodes([[[-1.5, -1.0], [1.5, 1.0], [0.0, 0.0]]], [[[1.5, -1.0], [-1.5, 1.0], [0.0, 0.0]]],
                          [[5, 5, 0]], v_pref=1.5)

@@ -115,3 +115,27 @@ def test_evaluate_crowd_scores_against_the_real_features():
     # constant velocity walks straight to the goal at v_pref, faster than the people (v_pref is a high quantile)
     real_speed = mean_walking_speed(episodes.positions, episodes.dt, episodes.valid, episodes.active)
     assert row["speed"] > 0.9 * real_speed
+
+
+def test_feature_histograms_wrap_many_models_and_share_each_features_y_axis(tmp_path, monkeypatch):
+    import matplotlib.pyplot as plt
+    import torch
+
+    from torchrl_crowd.eval import figures
+
+    saved = {}
+    monkeypatch.setattr(figures, "_save_figure", lambda fig, path, title, title_size=None: saved.setdefault("fig", fig))
+    real = {"nn_dist": torch.rand(50), "winding": torch.randn(40)}
+    models = {f"m{i}": {"nn_dist": torch.rand(30) * (i + 1), "winding": torch.randn(30)} for i in range(9)}
+    figures.plot_feature_histograms(real, models, tmp_path / "f.png", max_columns=4)
+    fig = saved["fig"]
+    visible = [ax for ax in fig.axes if ax.get_visible()]
+    assert len(fig.axes) == 2 * 3 * 4 and len(visible) == 2 * 10  # 10 panels per feature on 3 rows of 4
+    titles = [ax.get_title() for ax in visible]
+    assert titles[:10] == ["real"] + [f"m{i}" for i in range(9)]
+    for feature in range(2):
+        tops = {ax.get_ylim()[1] for ax in visible[feature * 10:(feature + 1) * 10]}
+        assert len(tops) == 1  # one y axis per feature across its wrapped rows
+    plt.close(fig)
+    with pytest.raises(ValueError, match="max_columns"):
+        figures.plot_feature_histograms(real, models, tmp_path / "g.png", max_columns=0)

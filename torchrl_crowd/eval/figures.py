@@ -54,11 +54,13 @@ def plot_feature_histograms(
     bins: int = 20,
     ranges: Mapping[str, tuple[float, float]] | None = None,
     title: str | None = None,
+    max_columns: int = 7,
 ) -> Path:
-    """Histograms of each feature, real data first, then one column per model (like the paper's Fig. 5).
+    """Histograms of each feature, real data first, then one panel per model (like the paper's Fig. 5).
 
     Every model panel repeats the real distribution as a black outline so the two can be compared
-    at a glance; all panels of a row share the bins and the y axis.
+    at a glance; all panels of a feature share the bins and the y axis. With more than
+    ``max_columns`` panels a feature's panels wrap onto several rows.
 
     Args:
         real: feature name (a key of :data:`FEATURE_LABELS` or any name) -> real samples (any shape, NaN dropped).
@@ -67,6 +69,7 @@ def plot_feature_histograms(
         bins: equal-width bins per row.
         ranges: feature -> ``(low, high)``; default the joint range of real and simulated samples.
         title: figure title.
+        max_columns: panels per row before a feature's panels wrap.
 
     Returns:
         The PNG path.
@@ -74,10 +77,18 @@ def plot_feature_histograms(
     features = list(real)
     if not features:
         raise ValueError("plot_feature_histograms: no features given")
+    if max_columns < 1:
+        raise ValueError(f"plot_feature_histograms: max_columns must be >= 1, got {max_columns}")
     columns = ["real"] + list(models)
-    fig, axes = plt.subplots(len(features), len(columns), figsize=(2.8 * len(columns) + 0.6, 2.5 * len(features) + 0.6),
-                             squeeze=False, sharey="row")
+    n_cols = min(len(columns), max_columns)
+    band = math.ceil(len(columns) / n_cols)  # rows of panels per feature
+    fig, grid = plt.subplots(len(features) * band, n_cols, figsize=(2.8 * n_cols + 0.6, 2.5 * len(features) * band + 0.6),
+                             squeeze=False)
+    for unused in range(len(columns), band * n_cols):
+        for row in range(len(features)):
+            grid[row * band + unused // n_cols, unused % n_cols].set_visible(False)
     for row, feature in enumerate(features):
+        panels = [grid[row * band + col // n_cols, col % n_cols] for col in range(len(columns))]
         real_values = _finite(real[feature])
         all_values = [real_values] + [_finite(models[m].get(feature, [])) for m in models]
         if ranges and feature in ranges:
@@ -89,7 +100,7 @@ def plot_feature_histograms(
             high = low + 1.0
         edges = np.linspace(low, high, bins + 1)
         for col, (name, values) in enumerate(zip(columns, all_values)):
-            ax = axes[row, col]
+            ax = panels[col]
             clipped = np.clip(values, low, high)
             if values.size:
                 ax.hist(clipped, bins=edges, density=True, color="#9e9e9e" if col == 0 else "#3b5bdb",
@@ -97,15 +108,17 @@ def plot_feature_histograms(
             if col > 0 and real_values.size:
                 ax.hist(np.clip(real_values, low, high), bins=edges, density=True, histtype="step",
                         color="black", linewidth=1.2, label="real")
-            if row == 0:
-                ax.set_title(name)
+            ax.set_title(name, fontsize=9)
             ax.set_xlabel(FEATURE_LABELS.get(feature, feature), fontsize=8)
-            if col == 0:
+            if col % n_cols == 0:
                 ax.set_ylabel("density")
             ax.text(0.98, 0.95, f"n = {values.size}", transform=ax.transAxes, ha="right", va="top", fontsize=7)
             if row == 0 and col == 1:
                 ax.legend(fontsize=7, loc="upper left")
             ax.grid(alpha=0.3)
+        top = max(ax.get_ylim()[1] for ax in panels)
+        for ax in panels:
+            ax.set_ylim(0.0, top)
     return _save_figure(fig, path, title, title_size=None)
 
 

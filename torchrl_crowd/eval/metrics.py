@@ -22,7 +22,7 @@ import math
 
 import torch
 
-from torchrl_crowd.sim.geometry import wrap_angle
+from torchrl_crowd.sim.geometry import linear_closest_approach, wrap_angle
 
 __all__ = [
     "displacement_errors",
@@ -136,16 +136,21 @@ def _pair_mask(valid: torch.Tensor) -> torch.Tensor:
     return valid.unsqueeze(-1) & valid.unsqueeze(-2) & ~eye
 
 
-def count_collisions(positions: torch.Tensor, radii: torch.Tensor, valid: torch.Tensor | None = None) -> torch.Tensor:
+def count_collisions(positions: torch.Tensor, radii: torch.Tensor, valid: torch.Tensor | None = None,
+                     swept: bool = False) -> torch.Tensor:
     """Number of collisions: contact onsets of agent pairs.
 
     A pair ``i < j`` is in contact at a step where both are valid and their discs overlap
-    (centre distance ``< r_i + r_j``); each run of consecutive contact steps counts once.
+    (centre distance ``< r_i + r_j``); each run of consecutive contact steps counts once. With
+    ``swept=True`` a pair is also in contact at step ``t`` when, both valid at ``t − 1`` and ``t`` and
+    moving in straight lines between them, their discs touch *during* that interval — the test
+    :class:`~torchrl_crowd.envs.CrowdEnv` applies to every step, here on the recorded samples.
 
     Args:
         positions: ``[..., T, A, 2]`` (m).
         radii: ``[..., A]`` (m).
         valid: ``[..., T, A]`` bool or ``None``.
+        swept: also count the contacts between two samples (closest approach of linear motion).
 
     Returns:
         ``[...]`` int64 collision counts.
@@ -158,7 +163,13 @@ def count_collisions(positions: torch.Tensor, radii: torch.Tensor, valid: torch.
         raise ValueError("radii must be finite and >= 0")
     _check_finite_where_valid("positions", positions, valid)
     reach = (radii.unsqueeze(-1) + radii.unsqueeze(-2)).unsqueeze(-3)  # [..., 1, A, A]
-    contact = (pairwise_distances(torch.nan_to_num(positions)) < reach) & _pair_mask(valid)
+    clean = torch.nan_to_num(positions)
+    contact = (pairwise_distances(clean) < reach) & _pair_mask(valid)
+    if swept and positions.shape[-3] > 1:
+        relative = clean.unsqueeze(-2) - clean.unsqueeze(-3)  # [..., T, A, A, 2]
+        between = linear_closest_approach(relative[..., :-1, :, :, :], relative[..., 1:, :, :, :]) < reach
+        both = _pair_mask(valid[..., :-1, :]) & _pair_mask(valid[..., 1:, :])
+        contact[..., 1:, :, :] |= between & both
     contact = torch.triu(contact.to(torch.uint8), diagonal=1).bool()
     onset = contact.clone()
     onset[..., 1:, :, :] = contact[..., 1:, :, :] & ~contact[..., :-1, :, :]

@@ -36,6 +36,7 @@ import torch
 from tensordict import TensorDictBase
 
 from torchrl_crowd.data.interactions import InteractionEpisodes
+from torchrl_crowd.sim.geometry import swept_disc_contacts
 
 __all__ = ["ReplayResult", "replay_episodes", "model_needs_scans"]
 
@@ -50,7 +51,8 @@ class ReplayResult:
         valid: ``[E, T, A]`` the steps that are evaluated (``episodes.valid``: a real person
             before its real arrival).
         collisions: ``[E, K]`` int64 human–human contact onsets before the real arrivals, counted
-            at every simulation step (see :func:`~torchrl_crowd.eval.metrics.count_collisions`).
+            at every simulation step with the env's own test: overlap at the end of the step or during
+            it (closest approach, :func:`~torchrl_crowd.sim.geometry.swept_disc_contacts`).
         collided: ``[E, K, A]`` bool, the simulated human collided (human or wall) before its
             real arrival.
         reached_goal: ``[E, K, A]`` bool, the simulated human reached its goal before its real arrival.
@@ -183,7 +185,6 @@ def replay_episodes(
                    **options, **env_kwargs)
 
     radii = per_run(episodes.radii)
-    reach = radii.unsqueeze(-1) + radii.unsqueeze(-2)
     upper_pair = torch.triu(torch.ones(n_agents, n_agents, dtype=torch.bool, device=device), diagonal=1)
 
     collisions = torch.zeros(n_runs, dtype=torch.long, device=device)
@@ -214,9 +215,10 @@ def replay_episodes(
                 after = td.get("next")
                 evaluated = step <= arrival_sim_step  # [B, A]
                 position = after.get(("world", "position"))
-                both = (moving_before & evaluated).unsqueeze(-1) & (moving_before & evaluated).unsqueeze(-2)
-                distance = torch.linalg.vector_norm(position.unsqueeze(-2) - position.unsqueeze(-3), dim=-1)
-                contact = (distance < reach) & both & upper_pair
+                # the env's test: overlap at the end of the step or during it (closest approach)
+                contact, _ = swept_disc_contacts(td.get(("world", "position")), position, radii,
+                                                 moving_before & evaluated)
+                contact = contact & upper_pair
                 collisions += (contact & ~in_contact).sum((-2, -1))
                 in_contact = contact
                 collided |= after.get(("humans", "info", "collided")).squeeze(-1) & evaluated

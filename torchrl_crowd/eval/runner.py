@@ -573,7 +573,7 @@ def run_eval(recipe_path: str | Path, overrides: Sequence[str] = (), out: str | 
     real = real_features(episodes)
     real_row = {"model": "real", "humans": int(episodes.active.sum()), "runs": len(episodes),
                 "ADE_mean": 0.0, "ADE_std": 0.0, "FDE_mean": 0.0, "FDE_std": 0.0,
-                "collisions": int(count_collisions(episodes.positions, episodes.radii, episodes.valid).sum()),
+                "collisions": int(count_collisions(episodes.positions, episodes.radii, episodes.valid, swept=True).sum()),
                 "goal_rate": 1.0, "speed": mean_walking_speed(episodes.positions, episodes.dt, episodes.valid, episodes.active),
                 "nn_dist_wasserstein": 0.0, "nn_dist_intersection": 1.0,
                 "winding_wasserstein": 0.0, "winding_intersection": 1.0, "sim_seconds": 0.0}

@@ -232,6 +232,19 @@ def _point_to_segment(points: torch.Tensor, start: torch.Tensor, edge: torch.Ten
     return torch.linalg.vector_norm(rel - u.unsqueeze(-1) * edge, dim=-1)
 
 
+def linear_closest_approach(relative_start: torch.Tensor, relative_end: torch.Tensor) -> torch.Tensor:
+    """Smallest norm of a relative position moving in a straight line over a step.
+
+    Args:
+        relative_start, relative_end: ``[..., 2]`` the position of one disc relative to another at the
+            start and at the end of the step (m), broadcast.
+
+    Returns:
+        ``[...]`` metres: the closest centre distance of the two during the step.
+    """
+    return _point_to_segment(torch.zeros_like(relative_start), relative_start, relative_end - relative_start)
+
+
 def segment_segment_distance(starts: torch.Tensor, ends: torch.Tensor, segments: torch.Tensor) -> torch.Tensor:
     """Distance between each agent's move (the segment ``start → end``) and each wall segment.
 
