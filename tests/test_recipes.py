@@ -243,6 +243,17 @@ def test_room_randomization_applies_to_training_envs_only_and_is_validated():
              "model": {"pool_bins": 16}, "latent": {"n_codes": 0}, "lagrangian": {"mode": "none"}}
     assert isinstance(build_env(load_recipe_dict(crowd), training=True).base_env.scenario, RoomJitter)
     assert not isinstance(build_env(load_recipe_dict(crowd)).base_env.scenario, RoomJitter)
+    from torchrl_crowd.scenarios import HeadingJitter
+
+    heading = load_recipe_dict({**robot, "env": {**robot["env"], "heading_noise": 1.5, "kwargs": {}}})
+    wrapped = build_robot_env(heading, training=True).base_env.scenario
+    assert isinstance(wrapped, RoomJitter) and isinstance(wrapped.base, HeadingJitter)
+    assert wrapped.base.agents == "robot" and wrapped.base.max_angle == 1.5  # the robot learner turns the robot
+    crowd_heading = load_recipe_dict({**crowd, "env": {**crowd["env"], "wall_shift": 0.0, "heading_noise": 0.5}})
+    turned = build_env(crowd_heading, training=True).base_env.scenario
+    assert isinstance(turned, HeadingJitter) and turned.agents == "humans"
+    with pytest.raises(RecipeError, match="heading_noise"):
+        load_recipe_dict({**crowd, "env": {**crowd["env"], "heading_noise": 4.0}})
     with pytest.raises(RecipeError, match="open_fraction"):
         load_recipe_dict({**crowd, "env": {**crowd["env"], "open_fraction": 2.0}})
     with pytest.raises(RecipeError, match="env.wall_shift / env.open_fraction: RoomJitter needs a room of 4 walls"):

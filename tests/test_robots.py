@@ -44,6 +44,8 @@ def test_robot_env_refuses_a_mismatched_crowd_naming_both_values():
         make_robot_env("open_room", "proposed_3c/open_room", n_humans=2, num_envs=1, max_range=4.0)
     with pytest.raises(ValueError, match="unknown network"):
         make_robot_env(network="dmca2")
+    with pytest.raises(ValueError, match="n_humans=0.*at least one human"):
+        make_robot_env("square_cross", "sfm_c", n_humans=0, num_envs=1, n_rays=32)
 
 
 def test_robot_policy_loads_acts_and_refuses_a_crowd_checkpoint(robot_run):

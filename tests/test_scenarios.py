@@ -150,3 +150,29 @@ def test_room_jitter_refuses_bad_values_and_rooms_that_are_not_rectangles():
     room = Room(slanted, start_regions=[[1.0, 1.5, 3.0, 3.5]], goal_regions=[[1.0, 1.5, 3.0, 3.5]], clearance=0.3)
     with pytest.raises(ValueError, match="axis-aligned"):
         scenarios.RoomJitter(room, max_shift=1.0).sample(2, 1, False, torch.Generator(), "cpu")
+
+
+def test_heading_jitter_turns_only_the_chosen_agents_within_the_angle():
+    import math
+
+    base = SquareCross()
+    plain = base.sample(512, 4, True, torch.Generator().manual_seed(5), "cpu")
+    facing = torch.atan2(*(plain.goal - plain.start).flip(-1).unbind(-1))  # the env's default: face the goal
+    for agents, turned in (("robot", [False] * 4 + [True]), ("humans", [True] * 4 + [False]), ("all", [True] * 5)):
+        eps = scenarios.HeadingJitter(base, max_angle=1.0, agents=agents).sample(512, 4, True,
+                                                                                 torch.Generator().manual_seed(5), "cpu")
+        assert torch.equal(eps.start, plain.start) and torch.equal(eps.goal, plain.goal)
+        turn = torch.remainder(eps.heading - facing + math.pi, 2 * math.pi) - math.pi  # [B, A]
+        moved = turn.abs().amax(0) > 1e-5
+        assert moved.tolist() == turned, agents
+        assert turn.abs().max() <= 1.0 + 1e-5 and turn[:, moved].std() > 0.4  # ~U(-1, 1): std 0.58
+    anywhere = scenarios.HeadingJitter(base, max_angle=math.pi, agents="robot").sample(2000, 2, True, torch.Generator(), "cpu")
+    assert anywhere.heading[:, -1].abs().max() <= math.pi and (anywhere.heading[:, -1].abs() > 3 * math.pi / 4).float().mean() > 0.15
+    # without a robot, "robot" turns nobody and "humans" everybody
+    no_robot = scenarios.HeadingJitter(base, max_angle=1.0, agents="robot").sample(8, 3, False, torch.Generator(), "cpu")
+    delta = no_robot.goal - no_robot.start
+    assert torch.allclose(no_robot.heading, torch.atan2(delta[..., 1], delta[..., 0]), atol=1e-6)
+    with pytest.raises(ValueError, match="max_angle"):
+        scenarios.HeadingJitter(base, max_angle=4.0)
+    with pytest.raises(ValueError, match="agents"):
+        scenarios.HeadingJitter(base, agents="robots")

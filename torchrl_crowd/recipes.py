@@ -144,6 +144,10 @@ SCHEMA: dict[str, Any] = {
             "float", 0.0, "training only: share of episodes whose walls are moved out of scan range (an open room; "
             "scenarios.RoomJitter)", minimum=0.0, maximum=1.0,
         ),
+        "heading_noise": Field(
+            "float", 0.0, "training only: the learning agents start turned away from their goal by U(-h, h) rad "
+            "(scenarios.HeadingJitter; pi: any heading); 0 starts them facing it", minimum=0.0, maximum=math.pi,
+        ),
         "kwargs": Field("mapping", {}, "extra keyword arguments of CrowdEnv (validated by CrowdEnv)"),
     },
     "model": {
@@ -1066,7 +1070,8 @@ def build_env(recipe: Recipe, networks=None, *, num_envs: int | None = None, see
         latent_generator: ``torch.Generator`` of the latent / condition draws (default: a new one seeded from the seed).
         fixed_code: give every human this code instead of a random one (rollouts of one behaviour).
         device: env device (default ``run.device``).
-        training: the training runner's env: apply ``env.wall_shift`` / ``env.open_fraction`` (evaluation keeps the room).
+        training: the training runner's env: apply ``env.heading_noise``, ``env.wall_shift`` and ``env.open_fraction``
+            (evaluation envs keep the scenario as it is).
 
     Returns:
         ``torchrl.envs.TransformedEnv`` with a ``base_env`` of type ``CrowdEnv``.
@@ -1115,17 +1120,24 @@ def build_env(recipe: Recipe, networks=None, *, num_envs: int | None = None, see
     return env
 
 
-def _scenario(env_cfg: Mapping[str, Any], env_kwargs: dict, training: bool) -> tuple[Any, dict]:
+def _scenario(env_cfg: Mapping[str, Any], env_kwargs: dict, training: bool, learner: str = "humans") -> tuple[Any, dict]:
     """``(scenario, env_kwargs)`` for ``CrowdEnv``: the recipe's scenario name, or — for a training env with
-    ``env.wall_shift`` / ``env.open_fraction`` set — a :class:`~torchrl_crowd.scenarios.RoomJitter` around it
-    (``scenario_kwargs`` then go to the wrapped scenario and leave ``env_kwargs``)."""
-    if not training or (env_cfg["wall_shift"] <= 0 and env_cfg["open_fraction"] <= 0):
+    ``env.heading_noise`` / ``env.wall_shift`` / ``env.open_fraction`` set — the scenario wrapped in
+    :class:`~torchrl_crowd.scenarios.HeadingJitter` (the ``learner``'s agents) and
+    :class:`~torchrl_crowd.scenarios.RoomJitter` (``scenario_kwargs`` then go to the wrapped scenario and
+    leave ``env_kwargs``)."""
+    room = env_cfg["wall_shift"] > 0 or env_cfg["open_fraction"] > 0
+    if not training or not (room or env_cfg["heading_noise"] > 0):
         return env_cfg["scenario"], env_kwargs
     from torchrl_crowd import scenarios
 
     kwargs = dict(env_kwargs)
-    base = scenarios.get(env_cfg["scenario"], **(kwargs.pop("scenario_kwargs", None) or {}))
-    return scenarios.RoomJitter(base, env_cfg["wall_shift"], env_cfg["open_fraction"]), kwargs
+    scenario = scenarios.get(env_cfg["scenario"], **(kwargs.pop("scenario_kwargs", None) or {}))
+    if env_cfg["heading_noise"] > 0:
+        scenario = scenarios.HeadingJitter(scenario, env_cfg["heading_noise"], agents="robot" if learner == "robot" else "humans")
+    if room:
+        scenario = scenarios.RoomJitter(scenario, env_cfg["wall_shift"], env_cfg["open_fraction"])
+    return scenario, kwargs
 
 
 def _with_time_penalty(env_kwargs: dict, reward_key: str, time_penalty: float, field: str) -> dict:
@@ -1152,7 +1164,8 @@ def build_robot_env(recipe: Recipe, *, num_envs: int | None = None, seed: int | 
     """The robot's env of a ``run.learner=robot`` recipe: its crowd drives the humans (see
     :func:`torchrl_crowd.robots.make_robot_env`); ``scenario`` / ``crowd`` / ``n_humans`` override the
     recipe's for testing the trained robot elsewhere. ``training=True`` (the runner's env) applies
-    ``env.wall_shift`` / ``env.open_fraction`` to the recipe's scenario; evaluation envs keep the room.
+    ``env.heading_noise`` (to the robot), ``env.wall_shift`` and ``env.open_fraction`` to the recipe's
+    scenario; evaluation envs keep the scenario as it is.
 
     Raises:
         RecipeError: the env refuses a value, or the crowd is unknown or does not match the env (the message
@@ -1165,7 +1178,7 @@ def build_robot_env(recipe: Recipe, *, num_envs: int | None = None, seed: int | 
     crowd_name = cfg["crowd"]["name"] if crowd is None else crowd
     env_kwargs = _with_time_penalty(env_cfg["kwargs"], "robot_reward", robot_cfg["time_penalty"], "robot.time_penalty")
     if scenario is None:
-        scenario, env_kwargs = _scenario(env_cfg, env_kwargs, training)
+        scenario, env_kwargs = _scenario(env_cfg, env_kwargs, training, learner="robot")
     try:
         return make_robot_env(
             scenario=scenario, crowd=crowd_name,

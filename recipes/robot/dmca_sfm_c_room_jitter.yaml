@@ -1,6 +1,6 @@
 # DMCA among SFM-C humans in square_cross, with the room randomized during training (not in the paper):
 # each wall moved out by U(0, 2.5) m per episode, and 20 % of the episodes without walls in scan range.
-# Evaluation keeps the rooms as they are (docs/robots.md § Room randomization).
+# Evaluation keeps the rooms as they are (docs/robots.md § Room and heading randomization in training).
 #   torchrl-crowd train recipes/robot/dmca_sfm_c_room_jitter.yaml run.seed=S run.max_iterations=60
 base: dmca_sfm_c.yaml
 run:

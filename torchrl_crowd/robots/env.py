@@ -133,6 +133,9 @@ def make_robot_env(scenario: str = "square_cross", crowd: str | torch.nn.Module 
         raise ValueError(f"make_robot_env: unknown network {network!r}; choose one of {sorted(NETWORK_STACK)}.")
     if reward not in ("paper", "drl_vo"):
         raise ValueError(f"make_robot_env: unknown reward {reward!r}; choose 'paper' or 'drl_vo'.")
+    if isinstance(n_humans, bool) or not isinstance(n_humans, int) or n_humans < 1:
+        raise ValueError(f"make_robot_env: n_humans={n_humans!r}; the crowd needs at least one human to move. Fix: "
+                         "n_humans >= 1, or CrowdEnv(robot=True, n_humans=0) for a robot alone.")
     if not isinstance(crowd, str) and crowd_kwargs:
         raise ValueError("make_robot_env: crowd_kwargs only apply to a crowd given by name.")
     crowd_model = resolve_crowd(crowd, device=device, **dict(crowd_kwargs or {})) if isinstance(crowd, str) else crowd
