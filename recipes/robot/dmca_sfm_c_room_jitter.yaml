@@ -2,6 +2,7 @@
 # each wall moved out by U(0, 2.5) m per episode, and 20 % of the episodes without walls in scan range.
 # Evaluation keeps the rooms as they are (docs/robots.md § Room and heading randomization in training).
 #   torchrl-crowd train recipes/robot/dmca_sfm_c_room_jitter.yaml run.seed=S run.max_iterations=60
+# Measured at 60 iterations (1 seed): the robot froze (timeouts 0.67 in training) and did not transfer better.
 base: dmca_sfm_c.yaml
 run:
   name: dmca_sfm_c_room_jitter
