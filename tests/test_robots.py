@@ -139,3 +139,29 @@ def test_a_robot_env_runs_among_the_shipped_spdiff_crowd():
     rollout = env.rollout(5, break_when_any_done=False)
     assert rollout["robot", "observation", "state"].shape == (2, 5, 1, 6)
     assert rollout["next", "robot", "reward"].isfinite().all()
+
+
+def test_goal_sensitivity_probe_measures_the_turn_response_to_the_goal_direction(robot_run):
+    import importlib.util
+
+    script = Path(__file__).resolve().parent.parent / "benchmarks" / "robot_goal_sensitivity.py"
+    spec = importlib.util.spec_from_file_location("robot_goal_sensitivity", script)
+    probe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(probe)
+    trained = RobotPolicy.load(robot_run)
+
+    class GoalSeeker:
+        """Turns at 0.5 per radian of goal heading, whatever the scans say: the probe must read +0.5."""
+
+        def make_env(self, **kwargs):
+            return trained.make_env(**kwargs)
+
+        def __call__(self, td):
+            h_goal = td.get(("robot", "observation", "state"))[..., 1]
+            td.set(("robot", "action"), torch.stack((torch.full_like(h_goal, 0.5), 0.5 * h_goal), dim=-1))
+            return td
+
+    seeker = probe.sensitivity(GoalSeeker(), "square_cross", states=4)
+    assert seeker["slope_mean"] == pytest.approx(0.5) and seeker["slope_std"] == pytest.approx(0.0, abs=1e-6)
+    measured = probe.sensitivity(trained, "square_cross", states=4)
+    assert set(measured) == {"slope_mean", "slope_std", "omega_mean"} and abs(measured["slope_mean"]) <= 1.0
