@@ -1,13 +1,15 @@
-# DMCA among Proposed(3C) humans in square_cross, trained so that it must read where its goal is
-# (not in the paper): the robot starts each training episode at a uniformly random heading
-# (env.heading_noise: pi) instead of facing its goal, and pays the time cost of docs/robots.md
-# § The freezing robot. Evaluation keeps the scenarios as they are (robots start facing the goal).
+# DMCA among Proposed(3C) humans in square_cross, trained to start turned away from its goal
+# (not in the paper): each training episode the robot starts turned by U(-pi/8, pi/8) from facing its
+# goal (env.heading_noise), and pays the time cost of docs/robots.md § The freezing robot.
+# Evaluation keeps the scenarios as they are (robots start facing the goal).
 #   torchrl-crowd train recipes/robot/dmca_proposed_3c_heading.yaml run.seed=S run.max_iterations=60
-# Measured at 60 iterations (2 seeds): training success <= 0.03, no better transfer (docs/robots.md).
+# Measured at 60 iterations (docs/robots.md § Room and heading randomization in training):
+#   +-pi/8 (this recipe, 2 seeds): Table II SR 0.696 +- 0.024 against 0.566 +- 0.050 with the time cost alone;
+#   env.heading_noise=3.141592653589793 (2 seeds) and 0.785 (2 seeds, stopped early) did not learn.
 base: dmca_proposed_3c.yaml
 run:
   name: dmca_proposed_3c_heading
 env:
-  heading_noise: 3.141592653589793   # rad: any initial heading
+  heading_noise: 0.39269908169872414   # rad (pi/8)
 robot:
-  time_penalty: 0.5                  # per second of the episode (a timeout costs 12.5)
+  time_penalty: 0.5                    # per second of the episode (a timeout costs 12.5)
