@@ -492,10 +492,7 @@ class CrowdEnv(EnvBase):
         shape = (B, A)
         if eps.start.shape != (B, A, 2) or eps.goal.shape != (B, A, 2):
             raise RuntimeError(f"scenario {self.scenario!r} returned starts {tuple(eps.start.shape)}, expected {(B, A, 2)}")
-        heading = eps.heading
-        if heading is None:
-            delta = eps.goal - eps.start
-            heading = torch.atan2(delta[..., 1], delta[..., 0])
+        heading = scenario_lib.initial_headings(eps)
         radius = eps.radius if eps.radius is not None else torch.full(shape, self.default_radius, device=dev)
         if eps.v_pref is not None:
             v_pref = eps.v_pref

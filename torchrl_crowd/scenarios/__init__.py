@@ -1,7 +1,7 @@
 """Scenarios: rooms and how agents' starts and goals are drawn. Usable by name (:func:`get`) or as objects."""
 from __future__ import annotations
 
-from .base import Episodes, Scenario, box_walls, rectangle_walls
+from .base import Episodes, Scenario, box_walls, initial_headings, rectangle_walls
 from .circle_cross import CircleCross
 from .open_room import OpenRoom
 from .replay import Replay
@@ -28,4 +28,4 @@ def get(name: str | Scenario, **kwargs) -> Scenario:
     return REGISTRY[name](**kwargs)
 
 
-__all__ = ["Episodes", "Scenario", "CircleCross", "SquareCross", "OpenRoom", "Room", "RoomJitter", "HeadingJitter", "ScenarioWrapper", "Replay", "get", "REGISTRY", "rectangle_walls", "box_walls"]
+__all__ = ["Episodes", "Scenario", "CircleCross", "SquareCross", "OpenRoom", "Room", "RoomJitter", "HeadingJitter", "ScenarioWrapper", "Replay", "get", "REGISTRY", "rectangle_walls", "box_walls", "initial_headings"]

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import torch
 
-__all__ = ["Episodes", "Scenario", "box_walls", "rectangle_walls", "sample_with_clearance"]
+__all__ = ["Episodes", "Scenario", "box_walls", "initial_headings", "rectangle_walls", "sample_with_clearance"]
 
 
 @dataclass
@@ -103,6 +103,14 @@ class Scenario(ABC):
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}()"
+
+
+def initial_headings(episodes: Episodes) -> torch.Tensor:
+    """``[B, A]`` start headings (rad): ``episodes.heading``, or facing each agent's goal when it is ``None``."""
+    if episodes.heading is not None:
+        return episodes.heading
+    delta = episodes.goal - episodes.start
+    return torch.atan2(delta[..., 1], delta[..., 0])
 
 
 def rectangle_walls(half_x: float, half_y: float, device=None) -> torch.Tensor:

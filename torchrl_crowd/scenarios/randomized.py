@@ -8,10 +8,11 @@ absent, or the goal lies elsewhere (docs/robots.md § Room and heading randomiza
 from __future__ import annotations
 
 import math
+from abc import abstractmethod
 
 import torch
 
-from .base import Episodes, Scenario, box_walls, uniform
+from .base import Episodes, Scenario, box_walls, initial_headings, uniform
 
 __all__ = ["ScenarioWrapper", "RoomJitter", "HeadingJitter"]
 
@@ -45,9 +46,9 @@ class ScenarioWrapper(Scenario):
     def sample(self, num_envs, n_humans, robot, generator, device) -> Episodes:
         return self.transform(self.base.sample(num_envs, n_humans, robot, generator, device), robot, generator)
 
+    @abstractmethod
     def transform(self, episodes: Episodes, robot: bool, generator: torch.Generator) -> Episodes:
         """Changes ``episodes`` (``[B, A]`` slots, humans first, robot last) and returns them."""
-        raise NotImplementedError
 
 
 class RoomJitter(ScenarioWrapper):
@@ -111,10 +112,7 @@ class HeadingJitter(ScenarioWrapper):
         self.max_angle, self.agents = float(max_angle), agents
 
     def transform(self, episodes: Episodes, robot: bool, generator: torch.Generator) -> Episodes:
-        heading = episodes.heading
-        if heading is None:
-            delta = episodes.goal - episodes.start
-            heading = torch.atan2(delta[..., 1], delta[..., 0])
+        heading = initial_headings(episodes)
         turn = uniform(generator, heading.shape, -self.max_angle, self.max_angle, heading.device)
         turned = torch.ones(heading.shape[-1], dtype=torch.bool, device=heading.device)
         if self.agents != "all":
