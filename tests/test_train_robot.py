@@ -134,3 +134,29 @@ def test_the_runner_trains_in_the_randomized_room_and_evaluates_in_the_plain_one
     assert isinstance(learner.env.base_env.scenario, RoomJitter)
     assert learner.env.base_env.scenario.max_shift == 2.5 and learner.env.base_env.scenario.open_fraction == 0.2
     assert type(build_robot_env(recipe).base_env.scenario) is SquareCross
+
+
+def test_robot_init_from_starts_from_trained_weights_and_refuses_another_architecture(tmp_path):
+    """robot.init_from copies every weight of a trained robot; a run directory of another stack is refused by name."""
+    source = tmp_path / "source"
+    train(load_recipe(ROBOT_RECIPES / "dmca_sfm_c.yaml", TINY_ROBOT + ["run.max_iterations=1"]), source, echo=_quiet)
+    trained = Checkpointer.load(source / "checkpoints" / "last.pt")["model"]
+
+    fresh = LEARNERS["robot"](load_recipe(ROBOT_RECIPES / "dmca_sfm_c.yaml", TINY_ROBOT), torch.device("cpu"), 1)
+    assert any(not torch.equal(v, trained[k]) for k, v in fresh.networks.state_dict().items())
+    tuned = load_recipe(ROBOT_RECIPES / "dmca_sfm_c.yaml", TINY_ROBOT + [f"robot.init_from={source}",
+                                                                          "robot.init_log_std=1.0"])
+    started = LEARNERS["robot"](tuned, torch.device("cpu"), 1).networks.state_dict()
+    assert started.keys() == trained.keys()
+    assert all(torch.equal(v, trained[k]) for k, v in started.items())  # the log-std too, not init_log_std
+
+    summary = train(load_recipe(ROBOT_RECIPES / "dmca_sfm_c.yaml", TINY_ROBOT + [
+        f"robot.init_from={source}", "run.max_iterations=1"]), tmp_path / "tuned", echo=_quiet)
+    assert summary["iterations"] == 1
+
+    with pytest.raises(RecipeError, match=r"robot.init_from: .*model.n_stack=3.* have 1"):
+        LEARNERS["robot"](load_recipe(ROBOT_RECIPES / "dmca_sfm_c.yaml", TINY_ROBOT + [
+            f"robot.init_from={source}", "model.n_stack=1"]), torch.device("cpu"), 1)
+    with pytest.raises(RecipeError, match="robot.init_from: .*no checkpoint"):
+        LEARNERS["robot"](load_recipe(ROBOT_RECIPES / "dmca_sfm_c.yaml", TINY_ROBOT + [
+            f"robot.init_from={tmp_path / 'nowhere'}"]), torch.device("cpu"), 1)

@@ -429,9 +429,14 @@ def build_crowd_learner(recipe: Recipe, device: torch.device, seed: int) -> Lear
 def build_robot_learner(recipe: Recipe, device: torch.device, seed: int) -> Learner:
     """A robot among any crowd: PPO (HAPPO with one agent) over ``"robot"``, the humans moved by ``crowd.name``."""
     from torchrl_crowd.recipes import build_robot_env
-    from torchrl_crowd.robots import RobotNetworks
+    from torchrl_crowd.robots import RobotNetworks, initialize_from
 
     networks = RobotNetworks.from_recipe(recipe, device=device)
+    if recipe.robot.init_from is not None:  # a resumed run then overwrites these with its own weights
+        try:
+            initialize_from(networks, recipe.robot.init_from, device)
+        except (FileNotFoundError, ValueError) as error:
+            raise RecipeError(f"robot.init_from: {error}") from None
     env = build_robot_env(recipe, seed=seed, device=device, training=True)
     loss = _happo_loss(recipe, networks, ROBOT)
     return Learner(

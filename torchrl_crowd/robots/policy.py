@@ -15,7 +15,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-__all__ = ["RobotPolicy", "ROBOT_ZOO", "list_robot_zoo"]
+__all__ = ["RobotPolicy", "ROBOT_ZOO", "list_robot_zoo", "initialize_from"]
 
 #: where shipped robot policies live: ``ROBOT_ZOO/<network>/<crowd>.pt`` + ``.json`` card
 ROBOT_ZOO = Path(__file__).resolve().parent.parent / "robot_zoo"
@@ -58,20 +58,11 @@ class RobotPolicy(TensorDictModuleBase):
             FileNotFoundError: nothing found (the message lists the robot zoo).
             ValueError: the checkpoint trained the crowd, not a robot.
         """
-        from torchrl_crowd.hooks.checkpoint import Checkpointer
-        from torchrl_crowd.recipes import load_recipe_dict
         from torchrl_crowd.robots.networks import RobotNetworks
 
-        path = cls._find(name_or_path)
-        state = Checkpointer.load(path, map_location=device)
-        if "recipe" not in state or "model" not in state:
-            raise ValueError(f"RobotPolicy.load: {path} is not a training checkpoint (no recipe / model).")
-        recipe = load_recipe_dict(state["recipe"], source=str(path))
-        if recipe.run.learner != "robot":
-            raise ValueError(f"RobotPolicy.load: {path} trained the {recipe.run.learner!r} group, not a robot. "
-                             "Fix: load it with torchrl_crowd.crowds.LearnedCrowd.load instead.")
+        recipe, weights = _read_robot_checkpoint(name_or_path, device, "RobotPolicy.load")
         networks = RobotNetworks.from_recipe(recipe, device=device)
-        networks.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in state["model"].items()})
+        networks.load_state_dict(weights)
         return cls(networks, recipe, sample=sample)
 
     @staticmethod
@@ -146,3 +137,53 @@ class RobotPolicy(TensorDictModuleBase):
         low = torch.tensor([0.0, -1.0], device=action.device)
         tensordict.set((_G, "action"), torch.maximum(torch.minimum(action, torch.ones_like(action)), low))
         return tensordict
+
+
+#: the settings two robot networks must share for one's weights to fit the other: (attribute, recipe key)
+_ARCHITECTURE = (("network", "robot.network"), ("variant", "robot.variant"), ("n_rays", "env.n_rays"),
+                 ("max_range", "env.max_range"), ("n_stack", "model.n_stack"))
+
+
+def _read_robot_checkpoint(name_or_path, device: Any, caller: str):
+    """``(recipe, float32 weights)`` of a robot-zoo name, a robot run directory or a checkpoint file."""
+    from torchrl_crowd.hooks.checkpoint import Checkpointer
+    from torchrl_crowd.recipes import load_recipe_dict
+
+    path = RobotPolicy._find(name_or_path)
+    state = Checkpointer.load(path, map_location=device)
+    if "recipe" not in state or "model" not in state:
+        raise ValueError(f"{caller}: {path} is not a training checkpoint (no recipe / model).")
+    recipe = load_recipe_dict(state["recipe"], source=str(path))
+    if recipe.run.learner != "robot":
+        raise ValueError(f"{caller}: {path} trained the {recipe.run.learner!r} group, not a robot. "
+                         "Fix: load it with torchrl_crowd.crowds.LearnedCrowd.load instead.")
+    return recipe, {k: v.float() if v.is_floating_point() else v for k, v in state["model"].items()}
+
+
+def initialize_from(networks, name_or_path, device: Any = None):
+    """Copy a trained robot's weights (actor, critic, log-std) into ``networks``, e.g. to fine-tune it.
+
+    Args:
+        networks: the :class:`~torchrl_crowd.robots.RobotNetworks` to overwrite in place.
+        name_or_path: a robot-zoo name (``"dmca/sfm_c"``), a robot run directory or a checkpoint file.
+        device: where the checkpoint is read to (default: the networks' device).
+
+    Returns:
+        The source's resolved recipe (a :class:`~torchrl_crowd.recipes.Recipe`).
+
+    Raises:
+        FileNotFoundError: nothing found at ``name_or_path``.
+        ValueError: not a robot checkpoint, or trained with another network, variant, ray count, range or
+            scan stack (the message names the setting and both values).
+    """
+    device = next(networks.parameters()).device if device is None else device
+    recipe, weights = _read_robot_checkpoint(name_or_path, device, "initialize_from")
+    source = recipe.to_dict()
+    for attribute, key in _ARCHITECTURE:
+        section, name = key.split(".")
+        theirs, ours = source[section][name], getattr(networks, attribute)
+        if theirs != ours:
+            raise ValueError(f"initialize_from: {str(name_or_path)!r} was trained with {key}={theirs!r}, these networks "
+                             f"have {ours!r}. Fix: set {key}={theirs!r}, or start from a robot trained with {ours!r}.")
+    networks.load_state_dict(weights)
+    return recipe
