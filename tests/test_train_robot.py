@@ -153,6 +153,12 @@ def test_robot_init_from_starts_from_trained_weights_and_refuses_another_archite
     summary = train(load_recipe(ROBOT_RECIPES / "dmca_sfm_c.yaml", TINY_ROBOT + [
         f"robot.init_from={source}", "run.max_iterations=1"]), tmp_path / "tuned", echo=_quiet)
     assert summary["iterations"] == 1
+    moved = tmp_path / "moved"
+    source.rename(moved)  # a resumed run restores its own weights: it needs its init_from source no more
+    summary = train(load_recipe(ROBOT_RECIPES / "dmca_sfm_c.yaml", TINY_ROBOT + [
+        f"robot.init_from={source}", "run.max_iterations=2"]), tmp_path / "tuned", resume=True, echo=_quiet)
+    assert summary["iterations"] == 2
+    source = moved
 
     with pytest.raises(RecipeError, match=r"robot.init_from: .*model.n_stack=3.* have 1"):
         LEARNERS["robot"](load_recipe(ROBOT_RECIPES / "dmca_sfm_c.yaml", TINY_ROBOT + [

@@ -432,7 +432,7 @@ def build_robot_learner(recipe: Recipe, device: torch.device, seed: int) -> Lear
     from torchrl_crowd.robots import RobotNetworks, initialize_from
 
     networks = RobotNetworks.from_recipe(recipe, device=device)
-    if recipe.robot.init_from is not None:  # a resumed run then overwrites these with its own weights
+    if recipe.robot.init_from is not None:
         try:
             initialize_from(networks, recipe.robot.init_from, device)
         except (FileNotFoundError, ValueError) as error:
@@ -849,8 +849,10 @@ def _train(recipe: Recipe, out_dir: Path, resume: bool, echo: Callable[[str], No
         torch.set_num_threads(recipe.run.threads)
     seed = recipe.run.seed
     torch.manual_seed(seed)
-    # built before anything is written: an env or crowd the recipe check could not judge fails here
-    learner = LEARNERS[recipe.run.learner](recipe, device, seed)
+    # built before anything is written: an env or crowd the recipe check could not judge fails here;
+    # a resumed run restores its own weights, so it does not read robot.init_from's source again
+    build_recipe = load_recipe_dict(recipe.to_dict(), ["robot.init_from=null"]) if resume else recipe
+    learner = LEARNERS[recipe.run.learner](build_recipe, device, seed)
     saved = _open_run_directory(recipe, out_dir, checkpointer, resume)
 
     num_envs, steps = recipe.env.num_envs, recipe.collector.rollout_steps
