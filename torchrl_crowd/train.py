@@ -851,7 +851,8 @@ def _train(recipe: Recipe, out_dir: Path, resume: bool, echo: Callable[[str], No
     torch.manual_seed(seed)
     # built before anything is written: an env or crowd the recipe check could not judge fails here;
     # a resumed run restores its own weights, so it does not read robot.init_from's source again
-    build_recipe = load_recipe_dict(recipe.to_dict(), ["robot.init_from=null"]) if resume else recipe
+    reads_source = resume and recipe.robot.init_from is not None
+    build_recipe = load_recipe_dict(recipe.to_dict(), ["robot.init_from=null"]) if reads_source else recipe
     learner = LEARNERS[recipe.run.learner](build_recipe, device, seed)
     saved = _open_run_directory(recipe, out_dir, checkpointer, resume)
 
