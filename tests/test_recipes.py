@@ -252,6 +252,14 @@ def test_room_randomization_applies_to_training_envs_only_and_is_validated():
     crowd_heading = load_recipe_dict({**crowd, "env": {**crowd["env"], "wall_shift": 0.0, "heading_noise": 0.5}})
     turned = build_env(crowd_heading, training=True).base_env.scenario
     assert isinstance(turned, HeadingJitter) and turned.agents == "humans"
+    from torchrl_crowd.scenarios import Mirror
+
+    mirrored = load_recipe_dict({**robot, "env": {**robot["env"], "heading_noise": 1.5, "mirror": "xy", "kwargs": {}}})
+    innermost = build_robot_env(mirrored, training=True).base_env.scenario.base
+    assert isinstance(innermost, HeadingJitter) and isinstance(innermost.base, Mirror) and innermost.base.axes == "xy"
+    assert isinstance(build_robot_env(mirrored).base_env.scenario, SquareCross)  # evaluation keeps the room
+    with pytest.raises(RecipeError, match="env.mirror"):
+        load_recipe_dict({**crowd, "env": {**crowd["env"], "mirror": "yes"}})
     with pytest.raises(RecipeError, match="heading_noise"):
         load_recipe_dict({**crowd, "env": {**crowd["env"], "heading_noise": 4.0}})
     with pytest.raises(RecipeError, match="open_fraction"):

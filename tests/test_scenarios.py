@@ -176,3 +176,44 @@ def test_heading_jitter_turns_only_the_chosen_agents_within_the_angle():
         scenarios.HeadingJitter(base, max_angle=4.0)
     with pytest.raises(ValueError, match="agents"):
         scenarios.HeadingJitter(base, agents="robots")
+
+
+def test_mirror_reflects_whole_episodes_so_the_robot_starts_in_every_corner():
+    import math
+
+    base = SquareCross()
+    plain = base.sample(2000, 4, True, torch.Generator().manual_seed(3), "cpu")
+    mirrored = scenarios.Mirror(base, "xy").sample(2000, 4, True, torch.Generator().manual_seed(3), "cpu")
+    sign = torch.sign(mirrored.start[:, -1] * plain.start[:, -1])  # [B, 2]: the reflection each episode drew
+    assert torch.equal(mirrored.start, plain.start * sign.unsqueeze(1))
+    assert torch.equal(mirrored.goal, plain.goal * sign.unsqueeze(1))
+    corners, counts = torch.unique(torch.sign(mirrored.start[:, -1]), dim=0, return_counts=True)
+    assert corners.shape[0] == 4 and counts.min() > 400  # each of the 4 with probability 1/4
+    # the room is symmetric: every episode keeps its 4 walls (as a set of segments)
+    assert torch.equal(mirrored.walls.flatten(1, 2).abs().amax(1), plain.walls.flatten(1, 2).abs().amax(1))
+    only_x = scenarios.Mirror(base, "x").sample(500, 4, True, torch.Generator().manual_seed(3), "cpu")
+    assert (only_x.start[:, -1, 1] < 0).all() and (only_x.start[:, -1, 0] > 0).any()
+    # given headings and velocities reflect like vectors; the heading jitter outside turns from the reflected goal
+    turned = scenarios.HeadingJitter(scenarios.Mirror(base), 0.5, agents="robot").sample(
+        2000, 4, True, torch.Generator().manual_seed(1), "cpu")
+    facing = torch.atan2(*(turned.goal - turned.start)[:, -1].flip(-1).unbind(-1))
+    assert (torch.remainder(turned.heading[:, -1] - facing + math.pi, 2 * math.pi) - math.pi).abs().max() <= 0.5 + 1e-5
+    from torchrl_crowd.scenarios import Episodes
+
+    one = Episodes(start=torch.tensor([[[1.0, 2.0]]]).expand(64, 1, 2).clone(), goal=torch.zeros(64, 1, 2),
+                   walls=torch.zeros(64, 0, 2, 2), heading=torch.full((64, 1), 0.3),
+                   velocity=torch.tensor([[[0.5, 0.2]]]).expand(64, 1, 2).clone())
+
+    class Fixed(scenarios.Scenario):
+        name, max_humans, default_humans = "fixed", 1, 1
+
+        def sample(self, num_envs, n_humans, robot, generator, device):
+            return Episodes(**{k: v.clone() for k, v in vars(one).items() if v is not None})
+
+    out = scenarios.Mirror(Fixed()).sample(64, 1, False, torch.Generator().manual_seed(0), "cpu")
+    unit = torch.stack((torch.cos(out.heading), torch.sin(out.heading)), -1)  # [B, 1, 2]
+    s = torch.sign(out.start / one.start)
+    assert torch.allclose(unit, torch.stack((torch.cos(torch.tensor(0.3)), torch.sin(torch.tensor(0.3)))) * s, atol=1e-6)
+    assert torch.allclose(out.velocity, one.velocity * s)
+    with pytest.raises(ValueError, match="axes"):
+        scenarios.Mirror(base, "z")

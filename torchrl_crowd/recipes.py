@@ -148,6 +148,11 @@ SCHEMA: dict[str, Any] = {
             "float", 0.0, "training only: the learning agents start turned away from their goal by U(-h, h) rad "
             "(scenarios.HeadingJitter; pi: any heading); 0 starts them facing it", minimum=0.0, maximum=math.pi,
         ),
+        "mirror": Field(
+            "str", "none", "training only: reflect each episode across x (x -> -x), y, or each of both, with "
+            "probability 1/2 per axis (scenarios.Mirror; in square_cross the robot then starts in any corner)",
+            choices=("none", "x", "y", "xy"),
+        ),
         "kwargs": Field("mapping", {}, "extra keyword arguments of CrowdEnv (validated by CrowdEnv)"),
     },
     "model": {
@@ -1076,7 +1081,7 @@ def build_env(recipe: Recipe, networks=None, *, num_envs: int | None = None, see
         latent_generator: ``torch.Generator`` of the latent / condition draws (default: a new one seeded from the seed).
         fixed_code: give every human this code instead of a random one (rollouts of one behaviour).
         device: env device (default ``run.device``).
-        training: the training runner's env: apply ``env.heading_noise``, ``env.wall_shift`` and ``env.open_fraction``
+        training: the training runner's env: apply ``env.mirror``, ``env.heading_noise``, ``env.wall_shift`` and ``env.open_fraction``
             (evaluation envs keep the scenario as it is).
 
     Returns:
@@ -1128,17 +1133,21 @@ def build_env(recipe: Recipe, networks=None, *, num_envs: int | None = None, see
 
 def _scenario(env_cfg: Mapping[str, Any], env_kwargs: dict, training: bool, learner: str = "humans") -> tuple[Any, dict]:
     """``(scenario, env_kwargs)`` for ``CrowdEnv``: the recipe's scenario name, or — for a training env with
-    ``env.heading_noise`` / ``env.wall_shift`` / ``env.open_fraction`` set — the scenario wrapped in
+    ``env.mirror`` / ``env.heading_noise`` / ``env.wall_shift`` / ``env.open_fraction`` set — the scenario wrapped in
+    :class:`~torchrl_crowd.scenarios.Mirror` (innermost),
     :class:`~torchrl_crowd.scenarios.HeadingJitter` (the ``learner``'s agents) and
     :class:`~torchrl_crowd.scenarios.RoomJitter` (``scenario_kwargs`` then go to the wrapped scenario and
     leave ``env_kwargs``)."""
     room = env_cfg["wall_shift"] > 0 or env_cfg["open_fraction"] > 0
-    if not training or not (room or env_cfg["heading_noise"] > 0):
+    mirror = env_cfg["mirror"] != "none"
+    if not training or not (room or mirror or env_cfg["heading_noise"] > 0):
         return env_cfg["scenario"], env_kwargs
     from torchrl_crowd import scenarios
 
     kwargs = dict(env_kwargs)
     scenario = scenarios.get(env_cfg["scenario"], **(kwargs.pop("scenario_kwargs", None) or {}))
+    if mirror:  # innermost: the heading jitter turns agents away from their reflected goals
+        scenario = scenarios.Mirror(scenario, env_cfg["mirror"])
     if env_cfg["heading_noise"] > 0:
         scenario = scenarios.HeadingJitter(scenario, env_cfg["heading_noise"], agents="robot" if learner == "robot" else "humans")
     if room:
@@ -1170,7 +1179,7 @@ def build_robot_env(recipe: Recipe, *, num_envs: int | None = None, seed: int | 
     """The robot's env of a ``run.learner=robot`` recipe: its crowd drives the humans (see
     :func:`torchrl_crowd.robots.make_robot_env`); ``scenario`` / ``crowd`` / ``n_humans`` override the
     recipe's for testing the trained robot elsewhere. ``training=True`` (the runner's env) applies
-    ``env.heading_noise`` (to the robot), ``env.wall_shift`` and ``env.open_fraction`` to the recipe's
+    ``env.mirror``, ``env.heading_noise`` (to the robot), ``env.wall_shift`` and ``env.open_fraction`` to the recipe's
     scenario; evaluation envs keep the scenario as it is.
 
     Raises:

@@ -6,7 +6,7 @@ from .circle_cross import CircleCross
 from .open_room import OpenRoom
 from .replay import Replay
 from .room import Room
-from .randomized import HeadingJitter, RoomJitter, ScenarioWrapper
+from .randomized import HeadingJitter, Mirror, RoomJitter, ScenarioWrapper
 from .square_cross import SquareCross
 
 #: scenario name -> class (built with its defaults by :func:`get`)
@@ -28,4 +28,4 @@ def get(name: str | Scenario, **kwargs) -> Scenario:
     return REGISTRY[name](**kwargs)
 
 
-__all__ = ["Episodes", "Scenario", "CircleCross", "SquareCross", "OpenRoom", "Room", "RoomJitter", "HeadingJitter", "ScenarioWrapper", "Replay", "get", "REGISTRY", "rectangle_walls", "box_walls", "initial_headings"]
+__all__ = ["Episodes", "Scenario", "CircleCross", "SquareCross", "OpenRoom", "Room", "RoomJitter", "HeadingJitter", "Mirror", "ScenarioWrapper", "Replay", "get", "REGISTRY", "rectangle_walls", "box_walls", "initial_headings"]

@@ -1,7 +1,8 @@
-"""Training-time randomization of a scenario: its room (``RoomJitter``) and its agents' initial headings (``HeadingJitter``).
+"""Training-time randomization of a scenario: its room (``RoomJitter``), its agents' initial headings
+(``HeadingJitter``) and its handedness (``Mirror``).
 
-Both wrap another scenario and keep its starts, goals, capacity and clearances; they only change
-what a policy trained in one fixed room could otherwise lean on. A robot trained in square_cross
+Each wraps another scenario and keeps its capacity and clearances; they only change what a policy
+trained in one fixed room could otherwise lean on. A robot trained in square_cross
 steers by its walls and starts every episode facing its goal, and fails where walls are farther,
 absent, or the goal lies elsewhere (docs/robots.md § Room and heading randomization in training).
 """
@@ -14,10 +15,12 @@ import torch
 
 from .base import Episodes, Scenario, box_walls, initial_headings, uniform
 
-__all__ = ["ScenarioWrapper", "RoomJitter", "HeadingJitter"]
+__all__ = ["ScenarioWrapper", "RoomJitter", "HeadingJitter", "Mirror"]
 
 #: which slots :class:`HeadingJitter` turns
 HEADING_AGENTS = ("all", "humans", "robot")
+#: the axes :class:`Mirror` may reflect across ("x": x -> -x, left and right swapped)
+MIRROR_AXES = ("x", "y", "xy")
 
 
 class ScenarioWrapper(Scenario):
@@ -124,6 +127,50 @@ class HeadingJitter(ScenarioWrapper):
 
     def __repr__(self) -> str:
         return f"HeadingJitter({self.base!r}, max_angle={self.max_angle:g}, agents={self.agents!r})"
+
+
+class Mirror(ScenarioWrapper):
+    """Reflects each episode through the origin's axes: ``x -> -x`` and/or ``y -> -y``, each with
+    probability 1/2 per episode.
+
+    Starts, goals, walls, initial headings and velocities are reflected together, so every episode is
+    still one the base scenario's room allows (a room centred at the origin keeps its walls; a
+    reflection of both axes is the half turn). In square_cross the robot then starts in any of the
+    four corners instead of always the bottom-left one, and its two goals move with it: a policy can
+    no longer learn one route through the room by heart. A reflection also swaps the sides on which
+    people pass, so a crowd with a side preference meets the robot from the mirrored side.
+
+    Args:
+        base: the wrapped scenario.
+        axes: ``"x"``, ``"y"`` or ``"xy"`` (each of the two drawn independently).
+
+    Raises:
+        ValueError: an unknown ``axes``.
+    """
+
+    def __init__(self, base: Scenario, axes: str = "xy"):
+        super().__init__(base)
+        if axes not in MIRROR_AXES:
+            raise ValueError(f"Mirror: axes must be one of {MIRROR_AXES}, got {axes!r}")
+        self.axes = axes
+
+    def transform(self, episodes: Episodes, robot: bool, generator: torch.Generator) -> Episodes:
+        num_envs, device = episodes.start.shape[0], episodes.start.device
+        allowed = torch.tensor(["x" in self.axes, "y" in self.axes], device=device)
+        flip = (torch.rand(num_envs, 2, generator=generator, device=device) < 0.5) & allowed  # [B, 2] reflect x, y
+        sign = 1.0 - 2.0 * flip.float()  # [B, 2]
+        episodes.start = episodes.start * sign.unsqueeze(1)
+        episodes.goal = episodes.goal * sign.unsqueeze(1)
+        episodes.walls = episodes.walls * sign.view(num_envs, 1, 1, 2)
+        if episodes.velocity is not None:
+            episodes.velocity = episodes.velocity * sign.unsqueeze(1)
+        if episodes.heading is not None:  # None faces the (reflected) goal; a heading's unit vector reflects like a velocity
+            heading = episodes.heading  # [B, A]
+            episodes.heading = torch.atan2(torch.sin(heading) * sign[:, 1:], torch.cos(heading) * sign[:, :1])
+        return episodes
+
+    def __repr__(self) -> str:
+        return f"Mirror({self.base!r}, axes={self.axes!r})"
 
 
 def _rectangle_bounds(walls: torch.Tensor, base: Scenario) -> tuple[torch.Tensor, torch.Tensor]:

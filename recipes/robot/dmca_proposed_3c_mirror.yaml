@@ -1,0 +1,10 @@
+# DMCA among Proposed(3C) humans in square_cross, each training episode reflected across x and/or y
+# (not in the paper; env.mirror, scenarios.Mirror): the robot starts in any of the four corners instead of
+# always the bottom-left one, so it cannot learn one route by heart and must read its goal. With the start
+# heading jitter and time cost of dmca_proposed_3c_heading.yaml. Evaluation keeps the scenarios as they are.
+#   torchrl-crowd train recipes/robot/dmca_proposed_3c_mirror.yaml run.seed=S run.max_iterations=60
+base: dmca_proposed_3c_heading.yaml
+run:
+  name: dmca_proposed_3c_mirror
+env:
+  mirror: xy
