@@ -15,11 +15,13 @@ from torchrl_crowd.transforms import CrowdDriver
 SHIPPED = [name for name in list_zoo() if not name.startswith("spdiff/")]
 #: minimum success rate on 50 evaluation episodes (the shipped model measures >= 0.95 on 500)
 GUARDS = {"proposed_3c/circle_cross": 0.9, "proposed_3c_motion/open_room": 0.9, "proposed_3c_motion/circle_cross": 0.9,
-          "proposed_6c_motion/open_room": 0.9, "proposed_3c_pace/open_room": 0.9}
+          "proposed_6c_motion/open_room": 0.9, "proposed_3c_pace/open_room": 0.9,
+          "proposed_6c_pace/open_room": 0.85}  # measures 0.925 on 500
 #: models whose codes must differ in where people walk: minimum head-on passing-side spread over the codes
 #: (max - min share of right passes; the shipped models measure 1.00 on 20 crossings per code)
 SIDE_GUARDS = {"proposed_3c_motion/open_room": 0.5, "proposed_3c_motion/circle_cross": 0.5,
-               "proposed_6c_motion/open_room": 0.5, "proposed_3c_pace/open_room": 0.5}
+               "proposed_6c_motion/open_room": 0.5, "proposed_3c_pace/open_room": 0.5,
+               "proposed_6c_pace/open_room": 0.5}
 
 if SHIPPED:
     MODELS = SHIPPED
