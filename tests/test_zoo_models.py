@@ -13,10 +13,10 @@ from torchrl_crowd.transforms import CrowdDriver
 
 # spdiff/* are SPDiff diffusion crowds (their own loader and tests: tests/test_crowds_spdiff.py)
 SHIPPED = [name for name in list_zoo() if not name.startswith("spdiff/")]
-#: minimum success rate on 50 evaluation episodes (the shipped model measures >= 0.95 on 500)
+#: minimum success rate on 50 evaluation episodes (below each model's card figure on 500 episodes)
 GUARDS = {"proposed_3c/circle_cross": 0.9, "proposed_3c_motion/open_room": 0.9, "proposed_3c_motion/circle_cross": 0.9,
           "proposed_6c_motion/open_room": 0.9, "proposed_3c_pace/open_room": 0.9,
-          "proposed_6c_pace/open_room": 0.85}  # measures 0.925 on 500
+          "proposed_6c_pace/open_room": 0.85}  # its card: 0.925
 #: models whose codes must differ in where people walk: minimum head-on passing-side spread over the codes
 #: (max - min share of right passes; the shipped models measure 1.00 on 20 crossings per code)
 SIDE_GUARDS = {"proposed_3c_motion/open_room": 0.5, "proposed_3c_motion/circle_cross": 0.5,
