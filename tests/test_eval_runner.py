@@ -139,3 +139,24 @@ def test_feature_histograms_wrap_many_models_and_share_each_features_y_axis(tmp_
     plt.close(fig)
     with pytest.raises(ValueError, match="max_columns"):
         figures.plot_feature_histograms(real, models, tmp_path / "g.png", max_columns=0)
+
+
+def test_table1_breakdown_splits_best_of_k_from_one_sample(tmp_path, capsys):
+    """benchmarks/table1_breakdown.py: a deterministic model's best of k is its one sample (no spread);
+    a model whose samples differ gains from the pick (ADE_k < ADE_1) and has a spread > 0."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("table1_breakdown", ROOT / "benchmarks" / "table1_breakdown.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    table = tmp_path / "breakdown.md"
+    assert module.main(["--recipe", str(_recipe(tmp_path, replay={"samples": 4})), "--rule-based", "orca", "pt_orca",
+                        "--markdown", str(table)]) == 0
+    rows = {line.split("|")[1].strip(): [float(v) for v in line.split("|")[2:-1]]
+            for line in table.read_text().splitlines()[2:]}
+    ade_k, fde_k, ade_1, gain, spread, speed, ade_zara1 = rows["orca"]
+    assert ade_k == pytest.approx(ade_1, abs=1e-3) and gain == pytest.approx(0.0, abs=1e-3) and spread == 0.0
+    assert ade_zara1 == pytest.approx(ade_k, abs=1e-3)  # one scene: its column is the whole table's
+    ade_k, _, ade_1, gain, spread, speed, _ = rows["pt_orca"]
+    assert ade_k < ade_1 and gain > 0 and spread > 0.01 and 0.3 < speed < 2.0
+    assert "ADE4 zara1" in capsys.readouterr().out

@@ -51,7 +51,7 @@ from torchrl_crowd.eval.robot import NavigationSummary, summarize_navigation
 from torchrl_crowd.recipes import RecipeError
 from torchrl_crowd._nested_recipe import apply_override, merge_defaults
 
-__all__ = ["CrowdEvaluation", "real_features", "evaluate_crowd", "evaluate_robot", "load_eval_recipe", "run_eval",
+__all__ = ["CrowdEvaluation", "real_features", "evaluate_crowd", "evaluate_robot", "load_eval_recipe", "replay_options", "run_eval",
            "DEFAULT_RECIPE"]
 
 #: Every key an eval recipe may set, with its default (a recipe file overrides a subset).
@@ -527,6 +527,16 @@ def _evaluate_models(episodes: InteractionEpisodes, models: list[tuple[str, Any]
             yield name, future.result()
 
 
+def replay_options(recipe: Mapping[str, Any]) -> dict[str, Any]:
+    """The keyword arguments of :func:`evaluate_crowd` that a loaded Table I recipe sets (``replay`` and
+    ``metrics`` sections): every caller replays with the same protocol."""
+    replay_cfg, metric_cfg = recipe["replay"], recipe["metrics"]
+    return dict(samples=replay_cfg["samples"], sim_dt=replay_cfg["sim_dt"], device=replay_cfg["device"],
+                seed=replay_cfg["seed"], goal_tolerance=replay_cfg["goal_tolerance"], bins=metric_cfg["bins"],
+                ranges=metric_cfg["ranges"], env_kwargs=replay_cfg["env"], fast=replay_cfg["fast"],
+                num_threads=replay_cfg["num_threads"])
+
+
 def run_eval(recipe_path: str | Path, overrides: Sequence[str] = (), out: str | Path | None = None) -> int:
     """Run an eval recipe (what ``torchrl-crowd eval RECIPE [--out DIR] [key.path=value ...]`` does).
 
@@ -579,9 +589,7 @@ def run_eval(recipe_path: str | Path, overrides: Sequence[str] = (), out: str | 
                 "winding_wasserstein": 0.0, "winding_intersection": 1.0, "sim_seconds": 0.0}
     rows, evaluations = [real_row], {}
     replay_cfg, metric_cfg = recipe["replay"], recipe["metrics"]
-    options = dict(samples=replay_cfg["samples"], sim_dt=replay_cfg["sim_dt"], device=device, seed=replay_cfg["seed"],
-                   goal_tolerance=replay_cfg["goal_tolerance"], bins=metric_cfg["bins"], ranges=metric_cfg["ranges"],
-                   env_kwargs=replay_cfg["env"], fast=replay_cfg["fast"], num_threads=replay_cfg["num_threads"])
+    options = replay_options(recipe)
     for name, evaluation in _evaluate_models(episodes, models, options, replay_cfg["workers"]):
         evaluations[name] = evaluation
         row = evaluation.row()

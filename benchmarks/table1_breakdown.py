@@ -1,0 +1,125 @@
+"""Where a crowd model's Table I error comes from: per scene, one sample against the best of k, and sample spread.
+
+Table I scores every real person by ADE_k, the *best* of the model's ``k`` re-enactments. That one
+number mixes how close a typical sample is with how widely the samples spread: a model can win by
+being accurate or by covering the real walk with many different ones. This script replays the
+Table I episodes with each model (the eval recipe's protocol, seeds and options) and splits the
+error, per real person and then averaged, all on positions:
+
+* ``ADE_k`` / ``FDE_k`` — Table I's numbers (minimum over samples);
+* ``ADE_1`` — the mean over samples of the per-sample ADE: the error of one draw;
+* ``gain`` — ``ADE_1 − ADE_k``: what the best-of-k pick removes;
+* ``spread`` — the mean distance of each sample's final position to the samples' mean final
+  position (m): how different the re-enactments of one person are;
+* ``speed`` — mean walking speed over the real walking time (m/s; real people 1.21 on the five test
+  scenes);
+* one ``ADE_k`` column per scene.
+
+Usage (the models as in ``recipes/eval/table1.yaml``: rule-based names, zoo names or checkpoints)::
+
+    python benchmarks/table1_breakdown.py --rule-based orca pt_orca --data-driven spdiff/ucy \\
+        --learned proposed_6c_pace/open_room [--markdown runs/eval/table1_breakdown.md]
+
+The eval recipe (``--recipe``, default ``recipes/eval/table1.yaml``) gives the data, the episodes
+and the replay options; ``key=value`` overrides go after ``--``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def sample_statistics(evaluation, episodes) -> dict[str, torch.Tensor]:
+    """Per real person: ``ade_k``, ``fde_k``, ``ade_1`` (mean over samples) and ``spread`` (m), each ``[N_humans]``.
+
+    ``evaluation.replay.positions`` is ``[E, K, T, A, 2]``; the people are the ``episodes.active``
+    slots in episode order, as in :class:`~torchrl_crowd.eval.runner.CrowdEvaluation`.
+    """
+    from torchrl_crowd.eval.metrics import displacement_errors
+
+    positions = evaluation.replay.positions
+    real = episodes.to(positions.device)
+    ade, _ = displacement_errors(positions, real.positions, real.valid)  # [E, K, A]
+    steps = torch.arange(real.valid.shape[1], device=positions.device).view(1, -1, 1)
+    last = torch.where(real.valid, steps, torch.full_like(steps, -1)).amax(1).clamp(min=0)  # [E, A]
+    index = last.view(last.shape[0], 1, 1, last.shape[1], 1).expand(-1, positions.shape[1], 1, -1, 2)
+    final = positions.gather(2, index).squeeze(2)  # [E, K, A, 2]
+    spread = (final - final.mean(1, keepdim=True)).norm(dim=-1).mean(1)  # [E, A]
+    active = real.active
+    return {"ade_k": evaluation.ade, "fde_k": evaluation.fde, "ade_1": ade.mean(1)[active], "spread": spread[active]}
+
+
+def breakdown_rows(episodes, models, options: dict) -> list[dict]:
+    """One row per ``(name, model)``: the columns of the module docstring (metres, m/s)."""
+    from torchrl_crowd.eval import evaluate_crowd
+
+    person_scene = [episodes.scenes[e] for e in episodes.active.nonzero(as_tuple=True)[0].tolist()]
+    scenes = list(dict.fromkeys(episodes.scenes))
+    rows = []
+    for name, model in models:
+        start = time.perf_counter()
+        evaluation = evaluate_crowd(episodes, model, name=name, **options)
+        stats = sample_statistics(evaluation, episodes)
+        row = {"model": name, "ADE_k": stats["ade_k"].mean().item(), "FDE_k": stats["fde_k"].mean().item(),
+               "ADE_1": stats["ade_1"].mean().item(), "spread": stats["spread"].mean().item(),
+               "speed": evaluation.speed}
+        row["gain"] = row["ADE_1"] - row["ADE_k"]
+        for scene in scenes:
+            mask = torch.tensor([s == scene for s in person_scene])
+            row[f"ADE_k {scene}"] = stats["ade_k"][mask].mean().item()
+        rows.append(row)
+        print(f"breakdown: {name:<28} ADE_k {row['ADE_k']:.3f}  ADE_1 {row['ADE_1']:.3f}  spread {row['spread']:.3f} m"
+              f"  ({time.perf_counter() - start:.1f} s)", flush=True)
+    return rows
+
+
+def markdown(rows: list[dict], samples: int) -> str:
+    columns = ["model", "ADE_k", "FDE_k", "ADE_1", "gain", "spread", "speed"] + [c for c in rows[0] if c.startswith("ADE_k ")]
+    head = [c.replace("_k", str(samples)) if c.startswith(("ADE_k", "FDE_k")) else c for c in columns]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(columns)]
+    for row in rows:
+        lines.append("| " + " | ".join(row[c] if c == "model" else f"{row[c]:.3f}" for c in columns) + " |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--recipe", type=Path, default=ROOT / "recipes" / "eval" / "table1.yaml")
+    parser.add_argument("--rule-based", nargs="*", default=["orca", "pt_orca"])
+    parser.add_argument("--data-driven", nargs="*", default=[])
+    parser.add_argument("--learned", nargs="*", default=[])
+    parser.add_argument("--markdown", type=Path, default=None, help="also write the table here")
+    parser.add_argument("overrides", nargs="*", help="eval recipe overrides, key=value")
+    args = parser.parse_args(argv)
+
+    from torchrl_crowd.eval.runner import _load_episodes, _load_models, load_eval_recipe, replay_options
+
+    overrides = list(args.overrides) + [
+        f"models.rule_based=[{', '.join(args.rule_based)}]",
+        f"models.data_driven=[{', '.join(args.data_driven)}]",
+        f"models.learned=[{', '.join(args.learned)}]",
+        "models.learned_glob=null",
+    ]
+    recipe, root = load_eval_recipe(args.recipe, overrides)
+    replay = recipe["replay"]
+    torch.manual_seed(replay["seed"])
+    episodes = _load_episodes(recipe, root)
+    models = _load_models(recipe, root, replay["device"])
+    options = replay_options(recipe)
+    rows = breakdown_rows(episodes, models, options)
+    table = markdown(rows, replay["samples"])
+    print(f"\n{len(episodes)} episodes, {int(episodes.active.sum())} people, k = {replay['samples']}\n\n{table}")
+    if args.markdown:
+        args.markdown.parent.mkdir(parents=True, exist_ok=True)
+        args.markdown.write_text(table + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
