@@ -13,7 +13,9 @@ error, per real person and then averaged, all on positions:
   position (m): how different the re-enactments of one person are;
 * ``speed`` — mean walking speed over the real walking time (m/s; real people 1.21 on the five test
   scenes);
-* one ``ADE_k`` column per scene.
+* one ``ADE_k`` column per scene;
+* with ``--per-step N``: the mean distance of a sample to the real person after each of the first
+  ``N`` data steps (m, over all samples and the people still walking), how fast a walk drifts away.
 
 Usage (the models as in ``recipes/eval/table1.yaml``: rule-based names, zoo names or checkpoints)::
 
@@ -36,7 +38,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def sample_statistics(evaluation, episodes) -> dict[str, torch.Tensor]:
-    """Per real person: ``ade_k``, ``fde_k``, ``ade_1`` (mean over samples) and ``spread`` (m), each ``[N_humans]``.
+    """Per real person: ``ade_k``, ``fde_k``, ``ade_1`` (mean over samples) and ``spread`` (m), each ``[N_humans]``;
+    ``error_per_step`` ``[T]``: the mean distance to the real position after each data step (m).
 
     ``evaluation.replay.positions`` is ``[E, K, T, A, 2]``; the people are the ``episodes.active``
     slots in episode order, as in :class:`~torchrl_crowd.eval.runner.CrowdEvaluation`.
@@ -52,7 +55,11 @@ def sample_statistics(evaluation, episodes) -> dict[str, torch.Tensor]:
     final = positions.gather(2, index).squeeze(2)  # [E, K, A, 2]
     spread = (final - final.mean(1, keepdim=True)).norm(dim=-1).mean(1)  # [E, A]
     active = real.active
-    return {"ade_k": evaluation.ade, "fde_k": evaluation.fde, "ade_1": ade.mean(1)[active], "spread": spread[active]}
+    error = (positions - real.positions.unsqueeze(1)).norm(dim=-1)  # [E, K, T, A]
+    walking = (real.valid & active.unsqueeze(1)).unsqueeze(1).expand_as(error)
+    per_step = (error * walking).sum((0, 1, 3)) / walking.sum((0, 1, 3)).clamp(min=1)  # [T]
+    return {"ade_k": evaluation.ade, "fde_k": evaluation.fde, "ade_1": ade.mean(1)[active], "spread": spread[active],
+            "error_per_step": per_step}
 
 
 def breakdown_rows(episodes, models, options: dict) -> list[dict]:
@@ -70,6 +77,7 @@ def breakdown_rows(episodes, models, options: dict) -> list[dict]:
                "ADE_1": stats["ade_1"].mean().item(), "spread": stats["spread"].mean().item(),
                "speed": evaluation.speed}
         row["gain"] = row["ADE_1"] - row["ADE_k"]
+        row["error_per_step"] = stats["error_per_step"].tolist()
         for scene in scenes:
             mask = torch.tensor([s == scene for s in person_scene])
             row[f"ADE_k {scene}"] = stats["ade_k"][mask].mean().item()
@@ -95,6 +103,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--data-driven", nargs="*", default=[])
     parser.add_argument("--learned", nargs="*", default=[])
     parser.add_argument("--markdown", type=Path, default=None, help="also write the table here")
+    parser.add_argument("--per-step", type=int, default=0, metavar="N",
+                        help="also print the mean error after each of the first N data steps")
     parser.add_argument("overrides", nargs="*", help="eval recipe overrides, key=value")
     args = parser.parse_args(argv)
 
@@ -115,6 +125,13 @@ def main(argv: list[str] | None = None) -> int:
     rows = breakdown_rows(episodes, models, options)
     table = markdown(rows, replay["samples"])
     print(f"\n{len(episodes)} episodes, {int(episodes.active.sum())} people, k = {replay['samples']}\n\n{table}")
+    if args.per_step:
+        steps = min(args.per_step, len(rows[0]["error_per_step"]) - 1)
+        print(f"\nmean error [m] after each data step ({episodes.dt:g} s):\n")
+        print("| model | " + " | ".join(f"{(t + 1) * episodes.dt:.1f} s" for t in range(steps)) + " |")
+        print("|---|" + "---|" * steps)
+        for row in rows:
+            print(f"| {row['model']} | " + " | ".join(f"{e:.3f}" for e in row["error_per_step"][1:steps + 1]) + " |")
     if args.markdown:
         args.markdown.parent.mkdir(parents=True, exist_ok=True)
         args.markdown.write_text(table + "\n")

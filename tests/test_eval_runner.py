@@ -151,7 +151,7 @@ def test_table1_breakdown_splits_best_of_k_from_one_sample(tmp_path, capsys):
     spec.loader.exec_module(module)
     table = tmp_path / "breakdown.md"
     assert module.main(["--recipe", str(_recipe(tmp_path, replay={"samples": 4})), "--rule-based", "orca", "pt_orca",
-                        "--markdown", str(table)]) == 0
+                        "--markdown", str(table), "--per-step", "2"]) == 0
     rows = {line.split("|")[1].strip(): [float(v) for v in line.split("|")[2:-1]]
             for line in table.read_text().splitlines()[2:]}
     ade_k, fde_k, ade_1, gain, spread, speed, ade_zara1 = rows["orca"]
@@ -159,4 +159,10 @@ def test_table1_breakdown_splits_best_of_k_from_one_sample(tmp_path, capsys):
     assert ade_zara1 == pytest.approx(ade_k, abs=1e-3)  # one scene: its column is the whole table's
     ade_k, _, ade_1, gain, spread, speed, _ = rows["pt_orca"]
     assert ade_k < ade_1 and gain > 0 and spread > 0.01 and 0.3 < speed < 2.0
-    assert "ADE4 zara1" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "ADE4 zara1" in printed
+    per_step = printed.split("after each data step")[1]
+    orca = [line for line in per_step.splitlines() if line.startswith("| orca |")]
+    assert len(orca) == 1  # the per-step table: orca's error after 0.4 and 0.8 s, drifting away
+    first, second = (float(v) for v in orca[0].split("|")[2:4])
+    assert 0.0 < first < second
