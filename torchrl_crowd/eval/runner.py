@@ -51,8 +51,8 @@ from torchrl_crowd.eval.robot import NavigationSummary, summarize_navigation
 from torchrl_crowd.recipes import RecipeError
 from torchrl_crowd._nested_recipe import apply_override, merge_defaults
 
-__all__ = ["CrowdEvaluation", "real_features", "evaluate_crowd", "evaluate_robot", "load_eval_recipe", "replay_options", "run_eval",
-           "DEFAULT_RECIPE"]
+__all__ = ["CrowdEvaluation", "real_features", "evaluate_crowd", "evaluate_robot", "load_eval_recipe", "replay_options",
+           "run_eval", "DEFAULT_RECIPE"]
 
 #: Every key an eval recipe may set, with its default (a recipe file overrides a subset).
 DEFAULT_RECIPE: dict[str, Any] = {
