@@ -15,7 +15,9 @@ error, per real person and then averaged, all on positions:
   scenes);
 * one ``ADE_k`` column per scene;
 * with ``--per-step N``: the mean distance of a sample to the real person after each of the first
-  ``N`` data steps (m, over all samples and the people still walking), how fast a walk drifts away.
+  ``N`` data steps (m, over all samples and the people still walking), how fast a walk drifts away;
+* with ``--per-code``: a second table with every code of each learned crowd on its own (every
+  person given that code, deterministic actions, so one sample is the whole distribution).
 
 Usage (the models as in ``recipes/eval/table1.yaml``: rule-based names, zoo names or checkpoints)::
 
@@ -44,13 +46,12 @@ def sample_statistics(evaluation, episodes) -> dict[str, torch.Tensor]:
     ``evaluation.replay.positions`` is ``[E, K, T, A, 2]``; the people are the ``episodes.active``
     slots in episode order, as in :class:`~torchrl_crowd.eval.runner.CrowdEvaluation`.
     """
-    from torchrl_crowd.eval.metrics import displacement_errors
+    from torchrl_crowd.eval.metrics import displacement_errors, last_valid_step
 
     positions = evaluation.replay.positions
     real = episodes.to(positions.device)
     ade, _ = displacement_errors(positions, real.positions, real.valid)  # [E, K, A]
-    steps = torch.arange(real.valid.shape[1], device=positions.device).view(1, -1, 1)
-    last = torch.where(real.valid, steps, torch.full_like(steps, -1)).amax(1).clamp(min=0)  # [E, A]
+    last = last_valid_step(real.valid).clamp(min=0)  # [E, A]
     index = last.view(last.shape[0], 1, 1, last.shape[1], 1).expand(-1, positions.shape[1], 1, -1, 2)
     final = positions.gather(2, index).squeeze(2)  # [E, K, A, 2]
     spread = (final - final.mean(1, keepdim=True)).norm(dim=-1).mean(1)  # [E, A]
@@ -87,6 +88,17 @@ def breakdown_rows(episodes, models, options: dict) -> list[dict]:
     return rows
 
 
+def per_code_rows(episodes, models, options: dict) -> list[dict]:
+    """:func:`breakdown_rows` of every code of every learned crowd among ``models``: the crowd's own networks with
+    that code given to every person and deterministic actions."""
+    from torchrl_crowd.crowds import LearnedCrowd
+
+    one = dict(options, samples=1)  # a fixed code and deterministic actions: every sample is the same
+    coded = [(f"{name} z={z}", LearnedCrowd(model.networks, model.recipe, z=z, sample=False))
+             for name, model in models if isinstance(model, LearnedCrowd) for z in range(model.n_codes)]
+    return breakdown_rows(episodes, coded, one)
+
+
 def markdown(rows: list[dict], samples: int) -> str:
     columns = ["model", "ADE_k", "FDE_k", "ADE_1", "gain", "spread", "speed"] + [c for c in rows[0] if c.startswith("ADE_k ")]
     head = [c.replace("_k", str(samples)) if c.startswith(("ADE_k", "FDE_k")) else c for c in columns]
@@ -105,6 +117,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--markdown", type=Path, default=None, help="also write the table here")
     parser.add_argument("--per-step", type=int, default=0, metavar="N",
                         help="also print the mean error after each of the first N data steps")
+    parser.add_argument("--per-code", action="store_true",
+                        help="also score each code of every learned crowd on its own (one deterministic sample)")
     parser.add_argument("overrides", nargs="*", help="eval recipe overrides, key=value")
     args = parser.parse_args(argv)
 
@@ -132,6 +146,9 @@ def main(argv: list[str] | None = None) -> int:
         print("|---|" + "---|" * steps)
         for row in rows:
             print(f"| {row['model']} | " + " | ".join(f"{e:.3f}" for e in row["error_per_step"][1:steps + 1]) + " |")
+    if args.per_code:
+        print(f"\neach code on its own (deterministic actions, one sample):\n\n"
+              f"{markdown(per_code_rows(episodes, models, options), 1)}")
     if args.markdown:
         args.markdown.parent.mkdir(parents=True, exist_ok=True)
         args.markdown.write_text(table + "\n")

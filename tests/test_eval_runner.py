@@ -166,3 +166,24 @@ def test_table1_breakdown_splits_best_of_k_from_one_sample(tmp_path, capsys):
     assert len(orca) == 1  # the per-step table: orca's error after 0.4 and 0.8 s, drifting away
     first, second = (float(v) for v in orca[0].split("|")[2:4])
     assert 0.0 < first < second
+
+
+def test_table1_breakdown_scores_each_code_alone(tmp_path):
+    """--per-code: one row per code of a learned crowd, each a single deterministic sample (no spread)."""
+    import importlib.util
+
+    from torchrl_crowd.crowds import LearnedCrowd
+
+    spec = importlib.util.spec_from_file_location("table1_breakdown", ROOT / "benchmarks" / "table1_breakdown.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    from torchrl_crowd.eval.runner import replay_options
+
+    recipe, _ = load_eval_recipe(_recipe(tmp_path, replay={"samples": 3}))
+    episodes = extract_interactions(load_trajectories(DATA / "crowds_zara01.txt"), max_episodes=4)
+    crowd = LearnedCrowd.load("proposed_3c_pace/open_room", sample=False)
+    rows = module.per_code_rows(episodes, [("pace", crowd), ("orca", ConstantVelocity())], replay_options(recipe))
+    assert [row["model"] for row in rows] == ["pace z=0", "pace z=1", "pace z=2"]  # rule-based models have no code
+    for row in rows:
+        assert row["spread"] == 0.0 and row["ADE_k"] == pytest.approx(row["ADE_1"], abs=1e-6)
+    assert len({round(row["ADE_k"], 4) for row in rows}) > 1  # the codes walk differently

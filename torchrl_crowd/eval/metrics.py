@@ -25,6 +25,7 @@ import torch
 from torchrl_crowd.sim.geometry import linear_closest_approach, wrap_angle
 
 __all__ = [
+    "last_valid_step",
     "displacement_errors",
     "ade_fde_k",
     "pairwise_distances",
@@ -62,6 +63,12 @@ def _check_finite_where_valid(name: str, positions: torch.Tensor, valid: torch.T
         raise ValueError(f"{name} has NaN/inf at {int(bad.sum())} valid entries; mark them invalid or fix the data")
 
 
+def last_valid_step(valid: torch.Tensor) -> torch.Tensor:
+    """Index of each agent's last valid step: ``valid [..., T, A]`` bool → ``[..., A]`` long, ``-1`` where none."""
+    steps = torch.arange(valid.shape[-2], device=valid.device).view(-1, 1)
+    return torch.where(valid, steps, torch.full_like(steps, -1)).amax(-2)
+
+
 def displacement_errors(pred: torch.Tensor, real: torch.Tensor, valid: torch.Tensor | None = None
                         ) -> tuple[torch.Tensor, torch.Tensor]:
     """Per-sample average and final displacement errors.
@@ -89,8 +96,7 @@ def displacement_errors(pred: torch.Tensor, real: torch.Tensor, valid: torch.Ten
     error = torch.where(valid.unsqueeze(-3), error, torch.zeros_like(error))
     count = valid.sum(-2)  # [..., A]
     ade = error.sum(-2) / count.unsqueeze(-2).clamp(min=1)
-    steps = torch.arange(valid.shape[-2], device=valid.device).view(-1, 1)
-    last = torch.where(valid, steps, torch.full_like(steps, -1)).amax(-2)  # [..., A]
+    last = last_valid_step(valid)  # [..., A]
     last_index = last.clamp(min=0).unsqueeze(-2).unsqueeze(-2).expand(*error.shape[:-2], 1, error.shape[-1])
     fde = error.gather(-2, last_index).squeeze(-2)
     none = (count == 0).unsqueeze(-2)
