@@ -13,6 +13,9 @@ error, per real person and then averaged, all on positions:
   position (m): how different the re-enactments of one person are;
 * ``speed`` — mean walking speed over the real walking time (m/s; real people 1.21 on the five test
   scenes);
+* ``goal_angle`` — the mean angle (degrees) between each data step of a sample and the direction to
+  its goal (:func:`~torchrl_crowd.eval.metrics.goal_heading_error`): how straight at its goal it walks
+  (the real people's value is printed above the table);
 * one ``ADE_k`` column per scene;
 * with ``--per-step N``: the mean distance of a sample to the real person after each of the first
   ``N`` data steps (m, over all samples and the people still walking), how fast a walk drifts away;
@@ -31,6 +34,7 @@ and the replay options; ``key=value`` overrides go after ``--``.
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from pathlib import Path
 
@@ -41,12 +45,13 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def sample_statistics(evaluation, episodes) -> dict[str, torch.Tensor]:
     """Per real person: ``ade_k``, ``fde_k``, ``ade_1`` (mean over samples) and ``spread`` (m), each ``[N_humans]``;
-    ``error_per_step`` ``[T]``: the mean distance to the real position after each data step (m).
+    ``error_per_step`` ``[T]``: the mean distance to the real position after each data step (m);
+    ``goal_angle`` ``[N_humans]``: the mean over samples of :func:`goal_heading_error` (rad).
 
     ``evaluation.replay.positions`` is ``[E, K, T, A, 2]``; the people are the ``episodes.active``
     slots in episode order, as in :class:`~torchrl_crowd.eval.runner.CrowdEvaluation`.
     """
-    from torchrl_crowd.eval.metrics import displacement_errors, last_valid_step
+    from torchrl_crowd.eval.metrics import displacement_errors, goal_heading_error, last_valid_step
 
     positions = evaluation.replay.positions
     real = episodes.to(positions.device)
@@ -59,8 +64,17 @@ def sample_statistics(evaluation, episodes) -> dict[str, torch.Tensor]:
     error = (positions - real.positions.unsqueeze(1)).norm(dim=-1)  # [E, K, T, A]
     walking = (real.valid & active.unsqueeze(1)).unsqueeze(1).expand_as(error)
     per_step = (error * walking).sum((0, 1, 3)) / walking.sum((0, 1, 3)).clamp(min=1)  # [T]
+    valid = real.valid.unsqueeze(1).expand(-1, positions.shape[1], -1, -1)
+    goal_angle = goal_heading_error(positions, real.goals.unsqueeze(1), valid).nanmean(1)  # [E, A]
     return {"ade_k": evaluation.ade, "fde_k": evaluation.fde, "ade_1": ade.mean(1)[active], "spread": spread[active],
-            "error_per_step": per_step}
+            "error_per_step": per_step, "goal_angle": goal_angle[active]}
+
+
+def real_goal_angle(episodes) -> float:
+    """The real people's mean :func:`goal_heading_error` over the episodes (degrees)."""
+    from torchrl_crowd.eval.metrics import goal_heading_error
+
+    return math.degrees(goal_heading_error(episodes.positions, episodes.goals, episodes.valid)[episodes.active].nanmean().item())
 
 
 def breakdown_rows(episodes, models, options: dict) -> list[dict]:
@@ -76,7 +90,7 @@ def breakdown_rows(episodes, models, options: dict) -> list[dict]:
         stats = sample_statistics(evaluation, episodes)
         row = {"model": name, "ADE_k": stats["ade_k"].mean().item(), "FDE_k": stats["fde_k"].mean().item(),
                "ADE_1": stats["ade_1"].mean().item(), "spread": stats["spread"].mean().item(),
-               "speed": evaluation.speed}
+               "speed": evaluation.speed, "goal_angle": math.degrees(stats["goal_angle"].nanmean().item())}
         row["gain"] = row["ADE_1"] - row["ADE_k"]
         row["error_per_step"] = stats["error_per_step"].tolist()
         for scene in scenes:
@@ -100,7 +114,7 @@ def per_code_rows(episodes, models, options: dict) -> list[dict]:
 
 
 def markdown(rows: list[dict], samples: int) -> str:
-    columns = ["model", "ADE_k", "FDE_k", "ADE_1", "gain", "spread", "speed"] + [c for c in rows[0] if c.startswith("ADE_k ")]
+    columns = ["model", "ADE_k", "FDE_k", "ADE_1", "gain", "spread", "speed", "goal_angle"] + [c for c in rows[0] if c.startswith("ADE_k ")]
     head = [c.replace("_k", str(samples)) if c.startswith(("ADE_k", "FDE_k")) else c for c in columns]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(columns)]
     for row in rows:
@@ -138,7 +152,8 @@ def main(argv: list[str] | None = None) -> int:
     options = replay_options(recipe)
     rows = breakdown_rows(episodes, models, options)
     table = markdown(rows, replay["samples"])
-    print(f"\n{len(episodes)} episodes, {int(episodes.active.sum())} people, k = {replay['samples']}\n\n{table}")
+    print(f"\n{len(episodes)} episodes, {int(episodes.active.sum())} people, k = {replay['samples']}; the real people "
+          f"walk {real_goal_angle(episodes):.1f} degrees off the line to their goal (goal_angle)\n\n{table}")
     if args.per_step:
         steps = min(args.per_step, len(rows[0]["error_per_step"]) - 1)
         print(f"\nmean error [m] after each data step ({episodes.dt:g} s):\n")

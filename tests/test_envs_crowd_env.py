@@ -131,6 +131,27 @@ def test_time_penalty_is_an_option_charged_per_walking_step():
         CrowdEnv("open_room", n_rays=8, human_reward=[10, -20, 0, 2, 0, -1.0])
 
 
+def test_turn_penalty_charges_heading_change_not_straight_walking():
+    assert CrowdEnv("open_room", n_rays=8).rewards["humans"].turn_penalty == 0.0
+    # c_omega = 2 per radian: a step at omega = 0.5 (pi/2 rad/s for 0.1 s) costs 2 * pi/20 on top of
+    # the progress; the same forward step without turning costs nothing extra
+    straight, turning = (replay_env([[[0.0, 0.0]]], [[[3.0, 0.0]]], human_reward=[10, -20, 0, 2, 0, 0, 2.0])
+                         for _ in range(2))
+    straight.reset(), turning.reset()
+    out_straight = straight.step(act(straight, humans=torch.tensor([[[1.0, 0.0]]])))["next"]
+    out_turning = turning.step(act(turning, humans=torch.tensor([[[1.0, 0.5]]])))["next"]
+    assert out_straight["humans", "reward"].item() == pytest.approx(2 * 0.1, abs=1e-5)
+    progress = 3.0 - torch.linalg.vector_norm(out_turning["humans", "info", "goal"] - out_turning["humans", "info", "position"]).item()
+    turned = out_turning["humans", "info", "heading"].item()
+    assert turned == pytest.approx(math.pi / 20, abs=1e-5)
+    assert out_turning["humans", "info", "reward_progress"].item() == pytest.approx(2 * progress - 2.0 * turned, abs=1e-5)
+    # turning back costs the same: the cost is on |dtheta|
+    back = turning.step(act(turning, humans=torch.tensor([[[0.0, -0.5]]])))["next"]
+    assert back["humans", "reward"].item() == pytest.approx(-2.0 * math.pi / 20, abs=1e-5)
+    with pytest.raises(ValueError, match="turn_penalty"):
+        CrowdEnv("open_room", n_rays=8, human_reward=[10, -20, 0, 2, 0, 0, -1.0])
+
+
 def test_collision_between_agents_is_symmetric_and_penalised():
     env = replay_env([[[0.0, 0.0], [0.65, 0.0]]], [[[3.0, 0.0], [-3.0, 0.0]]],
                      headings=torch.tensor([[0.0, math.pi]]))

@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from torchrl_crowd.eval import (
+    goal_heading_error,
     walking_speed,
     ade_fde_k,
     count_collisions,
@@ -195,3 +196,26 @@ def test_walking_speed_over_valid_step_pairs():
     assert batched.shape == (5, 2, 3)
     with pytest.raises(ValueError, match="dt"):
         walking_speed(positions, 0.0, valid)
+
+
+def test_goal_heading_error_is_zero_straight_at_the_goal_and_the_deviation_otherwise():
+    # agent 0 walks straight at its goal; agent 1 walks at 45 degrees to the line to its goal (a
+    # goal far along x, steps along (1, 1)), then the same to the other side; agent 2 stands still
+    t = torch.arange(4, dtype=torch.float32)
+    positions = torch.zeros(4, 3, 2)
+    positions[:, 0, 0] = 0.4 * t
+    positions[:, 1, 0] = 0.3 * t
+    positions[:, 1, 1] = 0.3 * torch.tensor([0.0, 1.0, 0.0, 1.0])
+    goals = torch.tensor([[5.0, 0.0], [1e6, 0.0], [3.0, 3.0]])
+    error = goal_heading_error(positions, goals)
+    torch.testing.assert_close(error[:2], torch.tensor([0.0, math.pi / 4]), atol=1e-4, rtol=0)
+    assert torch.isnan(error[2])  # no step long enough to have a direction
+    # invalid steps are not counted, batch dimensions pass through
+    valid = torch.ones(4, 3, dtype=torch.bool)
+    valid[2:, 1] = False
+    torch.testing.assert_close(goal_heading_error(positions, goals, valid)[1], torch.tensor(math.pi / 4), atol=1e-4, rtol=0)
+    assert goal_heading_error(positions.expand(2, 5, 4, 3, 2), goals.expand(2, 5, 3, 2)).shape == (2, 5, 3)
+    with pytest.raises(ValueError, match="goals must be"):
+        goal_heading_error(positions, goals[:2])
+    with pytest.raises(ValueError, match="min_step"):
+        goal_heading_error(positions, goals, min_step=-1.0)

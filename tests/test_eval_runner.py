@@ -154,13 +154,14 @@ def test_table1_breakdown_splits_best_of_k_from_one_sample(tmp_path, capsys):
                         "--markdown", str(table), "--per-step", "2"]) == 0
     rows = {line.split("|")[1].strip(): [float(v) for v in line.split("|")[2:-1]]
             for line in table.read_text().splitlines()[2:]}
-    ade_k, fde_k, ade_1, gain, spread, speed, ade_zara1 = rows["orca"]
+    ade_k, fde_k, ade_1, gain, spread, speed, orca_angle, ade_zara1 = rows["orca"]
     assert ade_k == pytest.approx(ade_1, abs=1e-3) and gain == pytest.approx(0.0, abs=1e-3) and spread == 0.0
     assert ade_zara1 == pytest.approx(ade_k, abs=1e-3)  # one scene: its column is the whole table's
-    ade_k, _, ade_1, gain, spread, speed, _ = rows["pt_orca"]
+    ade_k, _, ade_1, gain, spread, speed, pt_orca_angle, _ = rows["pt_orca"]
     assert ade_k < ade_1 and gain > 0 and spread > 0.01 and 0.3 < speed < 2.0
+    assert 0.0 < orca_angle < 90.0 and 0.0 < pt_orca_angle < 90.0  # degrees off the line to the goal
     printed = capsys.readouterr().out
-    assert "ADE4 zara1" in printed
+    assert "ADE4 zara1" in printed and "degrees off the line to their goal" in printed
     per_step = printed.split("after each data step")[1]
     orca = [line for line in per_step.splitlines() if line.startswith("| orca |")]
     assert len(orca) == 1  # the per-step table: orca's error after 0.4 and 0.8 s, drifting away

@@ -60,6 +60,9 @@ def test_recipes_differ_where_the_paper_says():
         assert motion.lagrangian.constraint_states == "episode_return"
     assert (m3.env.human_time_penalty, m6.env.human_time_penalty, pace.env.human_time_penalty) == (1.0, 1.0, 2.0)
     assert "optimal_tp2-" in pace.lagrangian.stage1_checkpoint  # stage 1 with the same time cost
+    straight = load_recipe(RECIPE_DIR / "proposed_6c_straight.yaml")  # pace with six codes and a turning cost
+    assert (straight.latent.n_codes, straight.env.human_time_penalty, straight.env.human_turn_penalty) == (6, 2.0, 2.0)
+    assert "optimal_tp2_turn2-" in straight.lagrangian.stage1_checkpoint and pace.env.human_turn_penalty == 0.0
     assert (p3.model.discriminator_input, p3.model.critic_latent, p3.env.human_time_penalty) == ("feature", False, 0.0)
 
 
@@ -201,6 +204,24 @@ def test_human_time_penalty_is_off_by_default_and_reaches_the_env():
                                              "kwargs": {"human_reward": [10, -20, 0, 2, 0]}}})
     with pytest.raises(RecipeError, match="both set the human reward"):
         build_env(both)
+
+
+def test_human_turn_penalty_reaches_the_human_reward_with_the_time_penalty():
+    from torchrl_crowd.recipes import build_env
+
+    base = {"env": {"scenario": "open_room", "n_humans": 2, "num_envs": 2, "n_rays": 16}, "model": {"pool_bins": 16},
+            "latent": {"n_codes": 0}, "lagrangian": {"mode": "none"}}
+    assert build_env(load_recipe_dict(base)).base_env.rewards["humans"].turn_penalty == 0.0
+    both_costs = load_recipe_dict({**base, "env": {**base["env"], "human_turn_penalty": 0.3, "human_time_penalty": 2.0}})
+    rewards = build_env(both_costs).base_env.rewards
+    assert rewards["humans"].turn_penalty == 0.3 and rewards["humans"].time_penalty == 2.0
+    assert rewards["robot"].turn_penalty == 0.0
+    with pytest.raises(RecipeError, match="human_turn_penalty"):
+        load_recipe_dict({**base, "env": {**base["env"], "human_turn_penalty": -0.1}})
+    clash = load_recipe_dict({**base, "env": {**base["env"], "human_turn_penalty": 0.3,
+                                              "kwargs": {"human_reward": [10, -20, 0, 2, 0]}}})
+    with pytest.raises(RecipeError, match="env.human_turn_penalty and env.kwargs.human_reward both set"):
+        build_env(clash)
 
 
 def test_robot_time_penalty_reaches_only_the_robot_reward():

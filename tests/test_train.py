@@ -122,6 +122,11 @@ def test_stage_one_critic_provides_v_star(tmp_path, capsys):
                     f"lagrangian.stage1_checkpoint={stage1}/checkpoints/last.pt"]
     with pytest.raises(RecipeError, match="env.n_humans=2"):
         train(load_recipe(RECIPES / "proposed_3c.yaml", wrong), tmp_path / "p3_wrong", echo=_quiet)
+    # Nor one trained with another reward cost: its values are of another reward.
+    costlier = TINY + ["env.scenario=open_room", "env.n_humans=2", "run.max_iterations=1", "env.human_turn_penalty=0.5",
+                       f"lagrangian.stage1_checkpoint={stage1}/checkpoints/last.pt"]
+    with pytest.raises(RecipeError, match="env.human_turn_penalty=0.0"):
+        train(load_recipe(RECIPES / "proposed_3c.yaml", costlier), tmp_path / "p3_costlier", echo=_quiet)
 
 
 def test_no_ctde_and_torchrl_collector_run(tmp_path):

@@ -135,6 +135,11 @@ SCHEMA: dict[str, Any] = {
             "float", 0.0, "time cost c_t per second of every walking human step (r -= c_t*dt; not in the paper, "
             "whose r_main has no time cost beyond the discount): 0 keeps the paper's reward", minimum=0.0,
         ),
+        "human_turn_penalty": Field(
+            "float", 0.0, "turning cost c_omega per radian of every walking human step's heading change "
+            "(r -= c_omega*|dtheta|; not in the paper, whose r_main pays a straight walk and an arc alike): "
+            "0 keeps the paper's reward", minimum=0.0,
+        ),
         "wall_shift": Field(
             "float", 0.0, "training only: largest outward move (m) of each wall of the scenario's rectangular room, "
             "drawn per wall and episode (scenarios.RoomJitter; evaluation keeps the room): 0 keeps the room",
@@ -1098,7 +1103,9 @@ def build_env(recipe: Recipe, networks=None, *, num_envs: int | None = None, see
     env_cfg = recipe.to_dict()["env"]
     seed = recipe.run.seed if seed is None else seed
     device = torch.device(recipe.run.device if device is None else device)
-    kwargs = _with_time_penalty(env_cfg["kwargs"], "human_reward", env_cfg["human_time_penalty"], "env.human_time_penalty")
+    kwargs = _with_reward_costs(env_cfg["kwargs"], "human_reward",
+                                {"time_penalty": (env_cfg["human_time_penalty"], "env.human_time_penalty"),
+                                 "turn_penalty": (env_cfg["human_turn_penalty"], "env.human_turn_penalty")})
     scenario, kwargs = _scenario(env_cfg, kwargs, training)
     try:
         base = CrowdEnv(
@@ -1155,22 +1162,24 @@ def _scenario(env_cfg: Mapping[str, Any], env_kwargs: dict, training: bool, lear
     return scenario, kwargs
 
 
-def _with_time_penalty(env_kwargs: dict, reward_key: str, time_penalty: float, field: str) -> dict:
+def _with_reward_costs(env_kwargs: dict, reward_key: str, costs: dict[str, tuple[float, str]]) -> dict:
     """A copy of ``env_kwargs`` with ``reward_key`` (``human_reward`` / ``robot_reward``) set to the paper's
-    reward plus the time cost ``time_penalty`` when it is > 0.
+    reward plus the costs of ``costs`` (``{RewardParams field: (value, recipe key)}``) that are > 0.
 
     Raises:
         RecipeError: ``env.kwargs`` sets the same reward as well (two sources for one value).
     """
-    if time_penalty <= 0:
+    given = {name: value for name, (value, _) in costs.items() if value > 0}
+    if not given:
         return dict(env_kwargs)
     from torchrl_crowd.envs import HUMAN_REWARD, ROBOT_REWARD
 
     if reward_key in env_kwargs:
-        raise RecipeError(f"{field} and env.kwargs.{reward_key} both set the {reward_key.split('_')[0]} reward. Fix: "
-                          f"give the time penalty as the sixth value of env.kwargs.{reward_key}, or drop that key.")
+        fields = " and ".join(costs[name][1] for name in given)
+        raise RecipeError(f"{fields} and env.kwargs.{reward_key} both set the {reward_key.split('_')[0]} reward. Fix: "
+                          f"give the costs as fields of env.kwargs.{reward_key} ({', '.join(given)}), or drop that key.")
     paper = HUMAN_REWARD if reward_key == "human_reward" else ROBOT_REWARD
-    return {**env_kwargs, reward_key: replace(paper, time_penalty=time_penalty)}
+    return {**env_kwargs, reward_key: replace(paper, **given)}
 
 
 def build_robot_env(recipe: Recipe, *, num_envs: int | None = None, seed: int | None = None, device: Any = None,
@@ -1191,7 +1200,8 @@ def build_robot_env(recipe: Recipe, *, num_envs: int | None = None, seed: int | 
     cfg = recipe.to_dict()
     env_cfg, robot_cfg = cfg["env"], cfg["robot"]
     crowd_name = cfg["crowd"]["name"] if crowd is None else crowd
-    env_kwargs = _with_time_penalty(env_cfg["kwargs"], "robot_reward", robot_cfg["time_penalty"], "robot.time_penalty")
+    env_kwargs = _with_reward_costs(env_cfg["kwargs"], "robot_reward",
+                                    {"time_penalty": (robot_cfg["time_penalty"], "robot.time_penalty")})
     if scenario is None:
         scenario, env_kwargs = _scenario(env_cfg, env_kwargs, training, learner="robot")
     try:

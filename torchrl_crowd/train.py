@@ -168,7 +168,7 @@ class StageOneCritic:
             ``episode_return`` is read, by :func:`stage1_episode_return`).
 
     Raises:
-        RecipeError: the stage-1 run used another crowd size, scan or stacking.
+        RecipeError: the stage-1 run used another crowd size, scan, stacking or reward cost.
     """
 
     def __init__(self, checkpoint: Path, recipe: Recipe, device: torch.device, critic: bool = True):
@@ -180,6 +180,14 @@ class StageOneCritic:
                     f"lagrangian.stage1_checkpoint: {checkpoint} was trained with {key}={stage1.get(key)!r}, "
                     f"this recipe has {key}={recipe.get(key)!r}; its critic cannot value these states. "
                     f"Fix: train optimal.yaml with {key}={recipe.get(key)!r} first, or set lagrangian.v_star=NUMBER."
+                )
+        for key in ("env.human_time_penalty", "env.human_turn_penalty"):
+            if stage1.get(key) != recipe.get(key):
+                raise RecipeError(
+                    f"lagrangian.stage1_checkpoint: {checkpoint} was trained with {key}={stage1.get(key)!r}, "
+                    f"this recipe has {key}={recipe.get(key)!r}; its critic values another reward than the one "
+                    f"this run's constraint compares with. Fix: train optimal.yaml with {key}={recipe.get(key)!r} "
+                    f"first, or set lagrangian.v_star=NUMBER."
                 )
         self.networks = None
         if critic:

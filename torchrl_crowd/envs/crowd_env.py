@@ -52,6 +52,11 @@ class RewardParams:
     ``time_penalty`` ``c_t`` (per second, default 0: the paper's reward, whose only time preference
     is the discount) subtracts ``c_t·dt`` on every such walking step; it is part of the
     ``progress`` term (``(G, "info", "reward_progress")``), so CCP's ``w_g`` scales it too.
+
+    ``turn_penalty`` ``c_ω`` (per radian, default 0: not in the paper) subtracts ``c_ω·|Δθ|`` on every
+    such step, ``Δθ`` the step's heading change: an effort cost on turning, so that walking straight
+    is worth more than an equally long arc (the paper's reward pays the same for both). It is part of
+    the ``progress`` term as well.
     """
 
     goal: float = 10.0
@@ -60,20 +65,21 @@ class RewardParams:
     progress_weight: float = 2.0
     discomfort_weight: float = 0.0
     time_penalty: float = 0.0
+    turn_penalty: float = 0.0
 
     @classmethod
     def make(cls, value) -> "RewardParams":
-        """From a ``RewardParams``, a ``[r_g, r_c, d_comf, α1, α2]`` or ``[r_g, r_c, d_comf, α1, α2, c_t]``
-        sequence, or a dict of fields."""
+        """From a ``RewardParams``, a ``[r_g, r_c, d_comf, α1, α2]`` sequence (optionally followed by
+        ``c_t`` and ``c_ω``), or a dict of fields."""
         if isinstance(value, RewardParams):
             params = value
         elif isinstance(value, dict):
             params = cls(**value)
         else:
             values = list(value)
-            if len(values) not in (5, 6):
+            if len(values) not in (5, 6, 7):
                 raise ValueError(f"reward parameters are [r_g, r_c, d_comf, alpha1, alpha2] (and optionally the "
-                                 f"time penalty c_t), got {values}")
+                                 f"time penalty c_t and the turn penalty c_omega), got {values}")
             params = cls(*map(float, values))
         for name, val in vars(params).items():
             if not math.isfinite(val):
@@ -82,6 +88,8 @@ class RewardParams:
             raise ValueError(f"comfort_distance (d_comf) must be >= 0, got {params.comfort_distance}")
         if params.time_penalty < 0:
             raise ValueError(f"time_penalty (c_t, per second) must be >= 0, got {params.time_penalty}")
+        if params.turn_penalty < 0:
+            raise ValueError(f"turn_penalty (c_omega, per radian) must be >= 0, got {params.turn_penalty}")
         return params
 
 
@@ -206,7 +214,8 @@ class CrowdEnv(EnvBase):
         omega_max: largest turn rate (rad/s) for the normalised action ``ω ∈ [−1, 1]``.
         goal_tolerance: an agent reached its goal when its centre is closer than this (m).
         human_reward, robot_reward: ``[r_g, r_c, d_comf, α1, α2]`` (paper defaults), optionally with a
-            sixth value, the time penalty ``c_t`` per second (:class:`RewardParams`; default 0).
+            sixth value, the time penalty ``c_t`` per second, and a seventh, the turn penalty ``c_ω``
+            per radian (:class:`RewardParams`; both default 0), or a :class:`RewardParams`.
         reward_weight_terms: per-agent reward weights (CCP). When the step input holds
             ``(G, "condition", "reward_weights")`` ``[B, n, K]`` (written by
             :class:`~torchrl_crowd.transforms.Condition`), entry ``k`` multiplies the terms named in
@@ -584,6 +593,7 @@ class CrowdEnv(EnvBase):
         weights = self._reward_weights(tensordict)  # checked, like the actions, before any state moves
         moving = self._present & ~(self._terminated | self._truncated)  # [B, A] agents still in their episode
         dist_before = torch.linalg.vector_norm(self._goal - self._pos, dim=-1)
+        heading_before = self._heading
 
         pos, heading, vel = unicycle_step(self._pos, self._heading, speed, turn, self.dt)
         if self.human_kinematics == "holonomic":
@@ -619,8 +629,9 @@ class CrowdEnv(EnvBase):
         self._collided, self._reached = collided, reached
 
         min_sep = surface.amin(-1).clamp_max(self.max_range)
+        turned = wrap_angle(self._heading - heading_before).abs()
         self._event_reward = self._reward_terms(collided, reached, dist_before - dist_after, min_sep, moving,
-                                                weights)
+                                                weights, turned)
         self._min_sep = min_sep
 
         # episode bookkeeping
@@ -661,8 +672,12 @@ class CrowdEnv(EnvBase):
         return torch.cat([found[g] if g in found else ones(self._slices[g].stop - self._slices[g].start)
                           for g in self.group_names], dim=1)
 
-    def _reward_terms(self, collided, reached, progress, min_sep, moving, weights=None) -> dict[str, torch.Tensor]:
+    def _reward_terms(self, collided, reached, progress, min_sep, moving, weights=None,
+                      turned=None) -> dict[str, torch.Tensor]:
         """Weighted terms of eq. (1)–(2), each ``[B, A]``; they sum to ``r_main``.
+
+        ``turned`` ``[B, A]`` (rad, optional): each agent's heading change over the step, for the
+        turn penalty ``c_ω`` of :class:`RewardParams`.
 
         ``weights`` ``[B, A, K]`` (optional) scales, per agent, the terms of each group of
         :attr:`reward_weight_terms` (CCP's w_g and w_ca by default).
@@ -672,6 +687,8 @@ class CrowdEnv(EnvBase):
         r_goal, r_coll = per_agent("goal"), per_agent("collision")
         d_comf, a1, a2 = per_agent("comfort_distance"), per_agent("progress_weight"), per_agent("discomfort_weight")
         time_cost = per_agent("time_penalty") * self.dt
+        if turned is not None:
+            time_cost = time_cost + per_agent("turn_penalty") * turned
         shaping = moving & ~collided & ~reached
         zero = torch.zeros_like(progress)
         discomfort = torch.where(min_sep < d_comf, min_sep - d_comf, zero)

@@ -3,6 +3,7 @@ from torchrl_crowd.eval.metrics import (
     ade_fde_k,
     count_collisions,
     displacement_errors,
+    goal_heading_error,
     histogram_intersection,
     min_separation,
     pairwise_winding_angles,
@@ -16,7 +17,7 @@ from torchrl_crowd.eval.runner import CrowdEvaluation, evaluate_crowd, evaluate_
 
 __all__ = [
     "ade_fde_k", "displacement_errors", "count_collisions", "min_separation", "winding_angle", "pairwise_winding_angles",
-    "walking_speed",
+    "walking_speed", "goal_heading_error",
     "wasserstein_1d", "histogram_intersection",
     "success_rate", "success_rate_std", "summarize_navigation", "NavigationSummary", "proportion_ztest",
     "replay_episodes", "ReplayResult", "evaluate_crowd", "evaluate_robot", "CrowdEvaluation", "real_features",

@@ -32,6 +32,7 @@ __all__ = [
     "count_collisions",
     "min_separation",
     "walking_speed",
+    "goal_heading_error",
     "winding_angle",
     "pairwise_winding_angles",
     "wasserstein_1d",
@@ -231,6 +232,43 @@ def walking_speed(positions: torch.Tensor, dt: float, valid: torch.Tensor | None
     speed = torch.linalg.vector_norm(step, dim=-1) / dt
     count = both.sum(-2)
     total = torch.where(both, speed, torch.zeros_like(speed)).sum(-2)
+    return torch.where(count > 0, total / count.clamp_min(1), torch.full_like(total, math.nan))
+
+
+def goal_heading_error(positions: torch.Tensor, goals: torch.Tensor, valid: torch.Tensor | None = None,
+                       min_step: float = 0.05) -> torch.Tensor:
+    """Per agent the mean angle between where it walks and where its goal is (rad).
+
+    For every step valid at both ends whose length is at least ``min_step`` (m; shorter steps have
+    no direction to speak of), the unsigned angle between the step ``p(t+1) − p(t)`` and the
+    direction ``g − p(t)`` to the goal. A walk straight at the goal scores 0; an arc, a zig-zag or
+    a detour scores its deviation whichever side it takes. Read from positions only, so real people
+    and any model are scored alike.
+
+    Args:
+        positions: ``[..., T, A, 2]`` (m).
+        goals: ``[..., A, 2]`` (m), broadcast over ``T``.
+        valid: ``[..., T, A]`` bool or ``None`` (all valid).
+        min_step: shortest step counted (m, >= 0).
+
+    Returns:
+        ``[..., A]`` rad in ``[0, π]``, ``NaN`` for an agent with no counted step.
+    """
+    _check_positions("positions", positions, 3)
+    if not (min_step >= 0 and math.isfinite(min_step)):
+        raise ValueError(f"goal_heading_error: min_step must be a finite length >= 0 (m), got {min_step}")
+    if goals.shape[-1] != 2 or goals.shape[-2] != positions.shape[-2]:
+        raise ValueError(f"goal_heading_error: goals must be [..., A, 2] with A = {positions.shape[-2]} as in "
+                         f"positions {list(positions.shape)}, got {list(goals.shape)}")
+    valid = _resolve_valid(valid, positions.shape[:-1], positions.device)
+    _check_finite_where_valid("positions", positions, valid)
+    start = torch.nan_to_num(positions[..., :-1, :, :])
+    step = torch.nan_to_num(positions[..., 1:, :, :]) - start
+    to_goal = goals.unsqueeze(-3) - start
+    counted = valid[..., 1:, :] & valid[..., :-1, :] & (torch.linalg.vector_norm(step, dim=-1) >= max(min_step, 1e-9))
+    angle = wrap_angle(torch.atan2(step[..., 1], step[..., 0]) - torch.atan2(to_goal[..., 1], to_goal[..., 0])).abs()
+    count = counted.sum(-2)
+    total = torch.where(counted, angle, torch.zeros_like(angle)).sum(-2)
     return torch.where(count > 0, total / count.clamp_min(1), torch.full_like(total, math.nan))
 
 
