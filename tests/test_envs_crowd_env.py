@@ -152,6 +152,26 @@ def test_turn_penalty_charges_heading_change_not_straight_walking():
         CrowdEnv("open_room", n_rays=8, human_reward=[10, -20, 0, 2, 0, 0, -1.0])
 
 
+def test_detour_penalty_charges_the_path_beyond_the_progress():
+    assert CrowdEnv("open_room", n_rays=8).rewards["humans"].detour_penalty == 0.0
+    # c_p = 10 per metre: a step straight at the goal is all progress and costs nothing extra; a step
+    # at 90 degrees to the goal line makes almost no progress and pays for nearly all its length
+    reward = [10, -20, 0, 2, 0, 0, 0, 10.0]
+    straight = replay_env([[[0.0, 0.0]]], [[[3.0, 0.0]]], human_reward=reward)
+    sideways = replay_env([[[0.0, 0.0]]], [[[3.0, 0.0]]], headings=torch.tensor([[math.pi / 2]]), human_reward=reward)
+    straight.reset(), sideways.reset()
+    out = straight.step(act(straight, humans=torch.tensor([[[1.0, 0.0]]])))["next"]
+    assert out["humans", "reward"].item() == pytest.approx(2 * 0.1, abs=1e-5)
+    out = sideways.step(act(sideways, humans=torch.tensor([[[1.0, 0.0]]])))["next"]
+    position = out["humans", "info", "position"][0, 0]
+    step = torch.linalg.vector_norm(position).item()
+    progress = 3.0 - torch.linalg.vector_norm(torch.tensor([3.0, 0.0]) - position).item()
+    assert step == pytest.approx(0.1, abs=1e-5) and progress < 0.01
+    assert out["humans", "info", "reward_progress"].item() == pytest.approx(2 * progress - 10.0 * (step - progress), abs=1e-5)
+    with pytest.raises(ValueError, match="detour_penalty"):
+        CrowdEnv("open_room", n_rays=8, human_reward=[10, -20, 0, 2, 0, 0, 0, -1.0])
+
+
 def test_collision_between_agents_is_symmetric_and_penalised():
     env = replay_env([[[0.0, 0.0], [0.65, 0.0]]], [[[3.0, 0.0], [-3.0, 0.0]]],
                      headings=torch.tensor([[0.0, math.pi]]))

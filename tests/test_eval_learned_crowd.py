@@ -54,6 +54,8 @@ def test_success_counts_known_outcomes():
     alone = crowd_success(ConstantVelocity(), "open_room", 1, episodes=8, seed=0)
     assert alone["success"] == 1.0 and alone["collision"] == 0.0 and alone["human_episodes"] == 8
     assert 1.0 < alone["mean_time_to_goal_s"] < 25.0
+    # it walks the straight line: its path is the start-to-goal distance, straight at the goal
+    assert alone["path_ratio"] == pytest.approx(1.0, abs=0.05) and alone["goal_angle_deg"] < 2.0
     head_on = head_on_diversity(ConstantVelocity(), samples=3, seed=0)["per_z"]["none"]
     assert head_on["collision"] == 1.0 and head_on["none"] == 3 and head_on["min_separation_min"] <= 0.0
 

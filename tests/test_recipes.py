@@ -206,15 +206,17 @@ def test_human_time_penalty_is_off_by_default_and_reaches_the_env():
         build_env(both)
 
 
-def test_human_turn_penalty_reaches_the_human_reward_with_the_time_penalty():
+def test_human_turn_and_detour_penalties_reach_the_human_reward_with_the_time_penalty():
     from torchrl_crowd.recipes import build_env
 
     base = {"env": {"scenario": "open_room", "n_humans": 2, "num_envs": 2, "n_rays": 16}, "model": {"pool_bins": 16},
             "latent": {"n_codes": 0}, "lagrangian": {"mode": "none"}}
     assert build_env(load_recipe_dict(base)).base_env.rewards["humans"].turn_penalty == 0.0
-    both_costs = load_recipe_dict({**base, "env": {**base["env"], "human_turn_penalty": 0.3, "human_time_penalty": 2.0}})
-    rewards = build_env(both_costs).base_env.rewards
+    costs = load_recipe_dict({**base, "env": {**base["env"], "human_turn_penalty": 0.3, "human_time_penalty": 2.0,
+                                              "human_detour_penalty": 10.0}})
+    rewards = build_env(costs).base_env.rewards
     assert rewards["humans"].turn_penalty == 0.3 and rewards["humans"].time_penalty == 2.0
+    assert rewards["humans"].detour_penalty == 10.0 and rewards["humans"].goal == 10.0
     assert rewards["robot"].turn_penalty == 0.0
     with pytest.raises(RecipeError, match="human_turn_penalty"):
         load_recipe_dict({**base, "env": {**base["env"], "human_turn_penalty": -0.1}})

@@ -140,6 +140,11 @@ SCHEMA: dict[str, Any] = {
             "(r -= c_omega*|dtheta|; not in the paper, whose r_main pays a straight walk and an arc alike): "
             "0 keeps the paper's reward", minimum=0.0,
         ),
+        "human_detour_penalty": Field(
+            "float", 0.0, "detour cost c_p per metre a walking human step is longer than the progress it makes to "
+            "the goal (r -= c_p*(|dp| - progress); summed, c_p times the path beyond the straight line; not in the "
+            "paper): 0 keeps the paper's reward", minimum=0.0,
+        ),
         "wall_shift": Field(
             "float", 0.0, "training only: largest outward move (m) of each wall of the scenario's rectangular room, "
             "drawn per wall and episode (scenarios.RoomJitter; evaluation keeps the room): 0 keeps the room",
@@ -1105,7 +1110,8 @@ def build_env(recipe: Recipe, networks=None, *, num_envs: int | None = None, see
     device = torch.device(recipe.run.device if device is None else device)
     kwargs = _with_reward_costs(env_cfg["kwargs"], "human_reward",
                                 {"time_penalty": (env_cfg["human_time_penalty"], "env.human_time_penalty"),
-                                 "turn_penalty": (env_cfg["human_turn_penalty"], "env.human_turn_penalty")})
+                                 "turn_penalty": (env_cfg["human_turn_penalty"], "env.human_turn_penalty"),
+                                 "detour_penalty": (env_cfg["human_detour_penalty"], "env.human_detour_penalty")})
     scenario, kwargs = _scenario(env_cfg, kwargs, training)
     try:
         base = CrowdEnv(

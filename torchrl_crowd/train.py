@@ -181,7 +181,7 @@ class StageOneCritic:
                     f"this recipe has {key}={recipe.get(key)!r}; its critic cannot value these states. "
                     f"Fix: train optimal.yaml with {key}={recipe.get(key)!r} first, or set lagrangian.v_star=NUMBER."
                 )
-        for key in ("env.human_time_penalty", "env.human_turn_penalty"):
+        for key in ("env.human_time_penalty", "env.human_turn_penalty", "env.human_detour_penalty"):
             if stage1.get(key) != recipe.get(key):
                 raise RecipeError(
                     f"lagrangian.stage1_checkpoint: {checkpoint} was trained with {key}={stage1.get(key)!r}, "

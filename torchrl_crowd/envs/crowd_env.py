@@ -56,7 +56,16 @@ class RewardParams:
     ``turn_penalty`` ``c_ω`` (per radian, default 0: not in the paper) subtracts ``c_ω·|Δθ|`` on every
     such step, ``Δθ`` the step's heading change: an effort cost on turning, so that walking straight
     is worth more than an equally long arc (the paper's reward pays the same for both). It is part of
-    the ``progress`` term as well.
+    the ``progress`` term as well. Its cost grows with the exploration noise of a sampled turn rate
+    (every step's random turn is paid), which ``detour_penalty`` avoids.
+
+    ``detour_penalty`` ``c_p`` (per metre, default 0: not in the paper) subtracts
+    ``c_p·(|Δp| − Δd_g)`` on every such step: the length of the step beyond the progress it made
+    towards the goal (≥ 0 by the triangle inequality). Summed over an episode it is ``c_p`` times the
+    walked path beyond the straight line — an effort cost of the extra path (the progress term
+    telescopes, so a detour costs nothing there once the goal is reached). A step a small angle ``ε``
+    off the goal line costs ``c_p·|Δp|·ε²/2``: second order in heading noise. Part of the ``progress``
+    term as well.
     """
 
     goal: float = 10.0
@@ -66,20 +75,21 @@ class RewardParams:
     discomfort_weight: float = 0.0
     time_penalty: float = 0.0
     turn_penalty: float = 0.0
+    detour_penalty: float = 0.0
 
     @classmethod
     def make(cls, value) -> "RewardParams":
         """From a ``RewardParams``, a ``[r_g, r_c, d_comf, α1, α2]`` sequence (optionally followed by
-        ``c_t`` and ``c_ω``), or a dict of fields."""
+        ``c_t``, ``c_ω`` and ``c_p``), or a dict of fields."""
         if isinstance(value, RewardParams):
             params = value
         elif isinstance(value, dict):
             params = cls(**value)
         else:
             values = list(value)
-            if len(values) not in (5, 6, 7):
+            if len(values) not in (5, 6, 7, 8):
                 raise ValueError(f"reward parameters are [r_g, r_c, d_comf, alpha1, alpha2] (and optionally the "
-                                 f"time penalty c_t and the turn penalty c_omega), got {values}")
+                                 f"time penalty c_t, the turn penalty c_omega and the detour penalty c_p), got {values}")
             params = cls(*map(float, values))
         for name, val in vars(params).items():
             if not math.isfinite(val):
@@ -90,6 +100,8 @@ class RewardParams:
             raise ValueError(f"time_penalty (c_t, per second) must be >= 0, got {params.time_penalty}")
         if params.turn_penalty < 0:
             raise ValueError(f"turn_penalty (c_omega, per radian) must be >= 0, got {params.turn_penalty}")
+        if params.detour_penalty < 0:
+            raise ValueError(f"detour_penalty (c_p, per metre) must be >= 0, got {params.detour_penalty}")
         return params
 
 
@@ -214,8 +226,9 @@ class CrowdEnv(EnvBase):
         omega_max: largest turn rate (rad/s) for the normalised action ``ω ∈ [−1, 1]``.
         goal_tolerance: an agent reached its goal when its centre is closer than this (m).
         human_reward, robot_reward: ``[r_g, r_c, d_comf, α1, α2]`` (paper defaults), optionally with a
-            sixth value, the time penalty ``c_t`` per second, and a seventh, the turn penalty ``c_ω``
-            per radian (:class:`RewardParams`; both default 0), or a :class:`RewardParams`.
+            sixth value, the time penalty ``c_t`` per second, a seventh, the turn penalty ``c_ω``
+            per radian, and an eighth, the detour penalty ``c_p`` per metre (:class:`RewardParams`;
+            all default 0), or a :class:`RewardParams`.
         reward_weight_terms: per-agent reward weights (CCP). When the step input holds
             ``(G, "condition", "reward_weights")`` ``[B, n, K]`` (written by
             :class:`~torchrl_crowd.transforms.Condition`), entry ``k`` multiplies the terms named in
@@ -630,8 +643,9 @@ class CrowdEnv(EnvBase):
 
         min_sep = surface.amin(-1).clamp_max(self.max_range)
         turned = wrap_angle(self._heading - heading_before).abs()
+        walked = torch.linalg.vector_norm(self._pos - start, dim=-1)
         self._event_reward = self._reward_terms(collided, reached, dist_before - dist_after, min_sep, moving,
-                                                weights, turned)
+                                                weights, turned, walked)
         self._min_sep = min_sep
 
         # episode bookkeeping
@@ -673,11 +687,12 @@ class CrowdEnv(EnvBase):
                           for g in self.group_names], dim=1)
 
     def _reward_terms(self, collided, reached, progress, min_sep, moving, weights=None,
-                      turned=None) -> dict[str, torch.Tensor]:
+                      turned=None, walked=None) -> dict[str, torch.Tensor]:
         """Weighted terms of eq. (1)–(2), each ``[B, A]``; they sum to ``r_main``.
 
-        ``turned`` ``[B, A]`` (rad, optional): each agent's heading change over the step, for the
-        turn penalty ``c_ω`` of :class:`RewardParams`.
+        ``turned`` / ``walked`` ``[B, A]`` (optional): each agent's heading change (rad) and step
+        length (m) over the step, for the turn penalty ``c_ω`` and the detour penalty ``c_p`` of
+        :class:`RewardParams`.
 
         ``weights`` ``[B, A, K]`` (optional) scales, per agent, the terms of each group of
         :attr:`reward_weight_terms` (CCP's w_g and w_ca by default).
@@ -689,6 +704,8 @@ class CrowdEnv(EnvBase):
         time_cost = per_agent("time_penalty") * self.dt
         if turned is not None:
             time_cost = time_cost + per_agent("turn_penalty") * turned
+        if walked is not None:
+            time_cost = time_cost + per_agent("detour_penalty") * (walked - progress).clamp_min(0.0)
         shaping = moving & ~collided & ~reached
         zero = torch.zeros_like(progress)
         discomfort = torch.where(min_sep < d_comf, min_sep - d_comf, zero)

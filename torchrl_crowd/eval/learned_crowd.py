@@ -26,6 +26,8 @@ from typing import Any, Mapping, Sequence
 
 import torch
 
+from torchrl_crowd.eval.metrics import goal_heading_error
+
 __all__ = ["crowd_success", "latent_identifiability", "head_on_diversity", "default_conditions", "condition_kind",
            "CCP_WEIGHT_GRID", "PRL_RATIO_GRID"]
 
@@ -224,8 +226,12 @@ def crowd_success(crowd, scenario=None, n_humans: int | None = None, episodes: i
     Returns:
         ``success``, ``collision``, ``timeout`` (rates over all human episodes, summing to 1),
         ``success_std_error``, ``human_episodes``, ``episodes``, ``n_humans``, ``scenario``,
-        ``mean_time_to_goal_s`` (over successes; NaN without any), ``per_z`` (``{code: {"success",
-        "collision", "human_episodes"}}``; ``{}`` without codes), ``seed``, ``wall_s``.
+        ``mean_time_to_goal_s`` (over successes; NaN without any), ``path_ratio`` (over successes,
+        the walked path length over the distance to the goal it closed: 1 is a straight walk; NaN
+        without any), ``goal_angle_deg`` (the mean over humans of
+        :func:`~torchrl_crowd.eval.metrics.goal_heading_error` of their env steps, degrees), ``per_z``
+        (``{code: {"success", "collision", "human_episodes"}}``; ``{}`` without codes), ``seed``,
+        ``wall_s``.
 
     Raises:
         ValueError: ``episodes < 1``, a bad z, or settings ``CrowdEnv`` refuses.
@@ -241,6 +247,16 @@ def crowd_success(crowd, scenario=None, n_humans: int | None = None, episodes: i
     success = float((run["success"] & present).sum()) / count
     collision = float((run["collision"] & present).sum()) / count
     times = run["end_time"][run["success"] & present]
+    position = run["position"]  # [B, T+1, H, 2]
+    walked_to = torch.cat([present.unsqueeze(1), run["live"]], 1)  # [B, T+1, H]: the positions each human walked to
+    steps = (position[:, 1:] - position[:, :-1]).norm(dim=-1)  # [B, T, H]
+    path = torch.where(run["live"], steps, torch.zeros_like(steps)).sum(1)  # [B, H] m
+    final = position.gather(1, walked_to.sum(1).sub(1).clamp_min(0).view(position.shape[0], 1, -1, 1)
+                            .expand(-1, 1, -1, 2)).squeeze(1)  # [B, H, 2] where each human's walk ended
+    # the distance the walk closed (the goal is reached within the goal tolerance)
+    straight = ((run["goal"] - position[:, 0]).norm(dim=-1) - (run["goal"] - final).norm(dim=-1)).clamp_min(1e-6)
+    ratios = (path / straight)[run["success"] & present]
+    goal_angle = goal_heading_error(position, run["goal"], walked_to)[present]
     per_z = {}
     if codes is not None:
         for code in range(_n_codes(crowd)):
@@ -255,6 +271,8 @@ def crowd_success(crowd, scenario=None, n_humans: int | None = None, episodes: i
         "success_std_error": math.sqrt(success * (1 - success) / count),
         "human_episodes": count, "episodes": episodes, "n_humans": env.n_humans, "scenario": repr(env.scenario),
         "mean_time_to_goal_s": float(times.mean()) if times.numel() else math.nan,
+        "path_ratio": float(ratios.mean()) if ratios.numel() else math.nan,
+        "goal_angle_deg": math.degrees(float(goal_angle.nanmean())),
         "per_z": per_z, "seed": seed, "wall_s": time.perf_counter() - start,
     }
 
