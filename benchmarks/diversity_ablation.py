@@ -2,7 +2,9 @@
 
 For every ``RUN_DIR`` (a crowd training run with latent codes) this measures, on positions only:
 
-* ``success`` — :func:`torchrl_crowd.eval.crowd_success` in the run's own scenario;
+* ``success`` — :func:`torchrl_crowd.eval.crowd_success` in the run's own scenario, and from the same
+  episodes ``path_ratio`` (walked path over the distance closed to the goal, successes only: 1 is
+  straight);
 * ``motion_accuracy`` — held-out code accuracy of a classifier on per-episode motion features
   (:func:`torchrl_crowd.eval.latent_identifiability`), next to ``step_accuracy`` on the crowd's own f_β;
 * ``side_spread`` / ``clearance_spread`` / ``speed`` — the head-on 2-human crossing of
@@ -36,12 +38,13 @@ def measure(run_dir: Path, episodes: int, identifiability_episodes: int, samples
     crowd = LearnedCrowd.load(path, seed=0)
     env = crowd.recipe["env"]
     start = time.perf_counter()
-    success = crowd_success(crowd, env["scenario"], env["n_humans"], episodes=episodes, seed=0)["success"]
+    own_room = crowd_success(crowd, env["scenario"], env["n_humans"], episodes=episodes, seed=0)
     ident = latent_identifiability(crowd, env["scenario"], env["n_humans"], episodes=identifiability_episodes, seed=0)
     head_on = head_on_diversity(LearnedCrowd.load(path, seed=0), samples=samples, seed=0)
     rows = head_on["per_condition"].values()
     return {
-        "run": str(run_dir), "checkpoint": checkpoint, "success": success,
+        "run": str(run_dir), "checkpoint": checkpoint, "success": own_room["success"],
+        "path_ratio": own_room["path_ratio"],
         "motion_accuracy": ident["motion_accuracy"], "step_accuracy": ident["step_accuracy"],
         "chance": ident["chance"], "side_spread": head_on["side_spread"],
         "clearance_spread": head_on["clearance_spread"],
@@ -59,8 +62,9 @@ def summarize(rows: list[dict]) -> dict[str, dict]:
     out = {}
     for arm, members in arms.items():
         out[arm] = {"seeds": len(members)}
-        for key in ("success", "motion_accuracy", "step_accuracy", "side_spread", "clearance_spread", "speed_ratio", "speed_ms"):
-            values = [m[key] for m in members]
+        for key in ("success", "motion_accuracy", "step_accuracy", "side_spread", "clearance_spread", "speed_ratio",
+                    "speed_ms", "path_ratio"):
+            values = [m.get(key, float("nan")) for m in members]  # rows saved before path_ratio existed: NaN
             out[arm][key] = (statistics.mean(values), statistics.stdev(values) if len(values) > 1 else 0.0)
     return out
 
@@ -86,15 +90,16 @@ def main() -> None:
     for run in args.runs:
         row = measure(run, args.episodes, args.identifiability_episodes, args.samples, args.checkpoint)
         rows.append(row)
-        print(f"{run}: success {row['success']:.3f}  motion acc {row['motion_accuracy']:.2f} (f_beta "
+        print(f"{run}: success {row['success']:.3f}  path ratio {row['path_ratio']:.3f}  motion acc {row['motion_accuracy']:.2f} (f_beta "
               f"{row['step_accuracy']:.2f}, chance {row['chance']:.2f})  side spread {row['side_spread']:.2f} "
               f"right {[round(r, 2) for r in row['right_fraction']]}  clearance spread {row['clearance_spread']:.2f} m  "
               f"speed/v_pref {row['speed_ratio']:.2f} ({row['speed_ms']:.2f} m/s)  [{row['wall_s']:.0f} s]", flush=True)
-    print("\narm | seeds | success | motion acc | side spread | clearance spread (m) | speed/v_pref | speed (m/s)")
-    print("---|---|---|---|---|---|---|---")
+    print("\narm | seeds | success | motion acc | side spread | clearance spread (m) | speed/v_pref | speed (m/s) | path ratio")
+    print("---|---|---|---|---|---|---|---|---")
     for arm, s in summarize(rows).items():
         cells = " | ".join(f"{s[k][0]:.3f} ± {s[k][1]:.3f}" for k in
-                           ("success", "motion_accuracy", "side_spread", "clearance_spread", "speed_ratio", "speed_ms"))
+                           ("success", "motion_accuracy", "side_spread", "clearance_spread", "speed_ratio", "speed_ms",
+                            "path_ratio"))
         print(f"{arm} | {s['seeds']} | {cells}")
     if args.json:
         args.json.write_text(json.dumps({"rows": rows, "arms": summarize(rows)}, indent=1))

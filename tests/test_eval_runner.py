@@ -188,3 +188,20 @@ def test_table1_breakdown_scores_each_code_alone(tmp_path):
     for row in rows:
         assert row["spread"] == 0.0 and row["ADE_k"] == pytest.approx(row["ADE_1"], abs=1e-6)
     assert len({round(row["ADE_k"], 4) for row in rows}) > 1  # the codes walk differently
+
+
+def test_learned_models_are_labelled_by_run_directory_even_with_a_dot_in_its_name(tmp_path):
+    import shutil
+
+    from torchrl_crowd.eval.runner import _load_models
+
+    run = tmp_path / "optimal_c0.5-open_room-3h"
+    (run / "checkpoints").mkdir(parents=True)
+    shutil.copy(ROOT / "torchrl_crowd" / "zoo" / "proposed_3c" / "open_room.pt", run / "checkpoints" / "last.pt")
+    shutil.copy(ROOT / "torchrl_crowd" / "zoo" / "proposed_3c" / "open_room.pt", tmp_path / "v1.5.pt")
+    recipe, root = load_eval_recipe(_recipe(tmp_path, models={
+        "rule_based": [], "data_driven": [], "learned_glob": None,
+        "learned": [str(run), str(run / "checkpoints" / "last.pt"), str(tmp_path / "v1.5.pt"), "proposed_3c/open_room"]}))
+    labels = [label for label, _ in _load_models(recipe, root, "cpu")]
+    # a directory as given, RUN_DIR/checkpoints/last.pt by RUN_DIR's name, a file by its stem, a zoo name as given
+    assert labels == [str(run), "optimal_c0.5-open_room-3h", "v1.5", "proposed_3c/open_room"]

@@ -60,9 +60,9 @@ def test_recipes_differ_where_the_paper_says():
         assert motion.lagrangian.constraint_states == "episode_return"
     assert (m3.env.human_time_penalty, m6.env.human_time_penalty, pace.env.human_time_penalty) == (1.0, 1.0, 2.0)
     assert "optimal_tp2-" in pace.lagrangian.stage1_checkpoint  # stage 1 with the same time cost
-    straight = load_recipe(RECIPE_DIR / "proposed_6c_straight.yaml")  # pace with six codes and a turning cost
-    assert (straight.latent.n_codes, straight.env.human_time_penalty, straight.env.human_turn_penalty) == (6, 2.0, 2.0)
-    assert "optimal_tp2_turn2-" in straight.lagrangian.stage1_checkpoint and pace.env.human_turn_penalty == 0.0
+    straight = load_recipe(RECIPE_DIR / "proposed_6c_straight.yaml")  # pace with six codes and a detour cost
+    assert (straight.latent.n_codes, straight.env.human_time_penalty, straight.env.human_detour_penalty) == (6, 2.0, 10.0)
+    assert "optimal_tp2_detour10-" in straight.lagrangian.stage1_checkpoint and pace.env.human_detour_penalty == 0.0
     assert (p3.model.discriminator_input, p3.model.critic_latent, p3.env.human_time_penalty) == ("feature", False, 0.0)
 
 

@@ -423,8 +423,12 @@ def _load_models(recipe: dict, root: Path, device) -> list[tuple[str, Any]]:
                 raise FileNotFoundError(f"eval: learned checkpoint {entry!r} not found ({error}); fix models.learned "
                                         "or train it first") from None
             path = Path(target)
-            # RUN_DIR/checkpoints/last.pt -> RUN_DIR's name
-            label = path.parent.parent.name if path.parent.name == "checkpoints" else (path.stem if path.suffix else str(entry))
+            # RUN_DIR/checkpoints/last.pt -> RUN_DIR's name; a run directory or a zoo name as given (a dot in
+            # a directory's name is not a file suffix); any other checkpoint file -> its stem
+            if path.parent.name == "checkpoints":
+                label = path.parent.parent.name
+            else:
+                label = path.stem if path.is_file() else str(entry)
             models.append((label, model))
     if not models:
         raise ValueError("eval: no crowd model to evaluate; list models.rule_based or models.learned")
