@@ -701,18 +701,18 @@ class CrowdEnv(EnvBase):
             self._is_robot, getattr(self.rewards["robot"], attr), getattr(self.rewards["humans"], attr))
         r_goal, r_coll = per_agent("goal"), per_agent("collision")
         d_comf, a1, a2 = per_agent("comfort_distance"), per_agent("progress_weight"), per_agent("discomfort_weight")
-        time_cost = per_agent("time_penalty") * self.dt
+        costs = per_agent("time_penalty") * self.dt  # the optional effort costs, charged with the progress
         if turned is not None:
-            time_cost = time_cost + per_agent("turn_penalty") * turned
+            costs = costs + per_agent("turn_penalty") * turned
         if walked is not None:
-            time_cost = time_cost + per_agent("detour_penalty") * (walked - progress).clamp_min(0.0)
+            costs = costs + per_agent("detour_penalty") * (walked - progress).clamp_min(0.0)
         shaping = moving & ~collided & ~reached
         zero = torch.zeros_like(progress)
         discomfort = torch.where(min_sep < d_comf, min_sep - d_comf, zero)
         terms = {
             "goal": torch.where(reached, r_goal.expand_as(zero), zero),
             "collision": torch.where(collided, r_coll.expand_as(zero), zero),
-            "progress": torch.where(shaping, a1 * progress - time_cost, zero),
+            "progress": torch.where(shaping, a1 * progress - costs, zero),
             "discomfort": torch.where(shaping, a2 * discomfort, zero),
         }
         if weights is not None:
