@@ -381,6 +381,9 @@ class CrowdEnv(EnvBase):
         self.human_v_pref = _range(human_v_pref, "human_v_pref")
         self.robot_v_pref = _range(robot_v_pref, "robot_v_pref")
         self.rewards = {"humans": RewardParams.make(human_reward), "robot": RewardParams.make(robot_reward)}
+        # the optional effort costs cost work on every step: measured only where a reward charges them
+        self._charges_turns = any(params.turn_penalty > 0 for params in self.rewards.values())
+        self._charges_detours = any(params.detour_penalty > 0 for params in self.rewards.values())
         self.reward_weight_terms = _weight_terms(reward_weight_terms)
         self.on_done, self.human_kinematics, self.out_of_bounds = on_done, human_kinematics, out_of_bounds
         if isinstance(scans, bool):
@@ -642,8 +645,8 @@ class CrowdEnv(EnvBase):
         self._collided, self._reached = collided, reached
 
         min_sep = surface.amin(-1).clamp_max(self.max_range)
-        turned = wrap_angle(self._heading - heading_before).abs()
-        walked = torch.linalg.vector_norm(self._pos - start, dim=-1)
+        turned = wrap_angle(self._heading - heading_before).abs() if self._charges_turns else None
+        walked = torch.linalg.vector_norm(self._pos - start, dim=-1) if self._charges_detours else None
         self._event_reward = self._reward_terms(collided, reached, dist_before - dist_after, min_sep, moving,
                                                 weights, turned, walked)
         self._min_sep = min_sep
