@@ -6,6 +6,7 @@ from pathlib import Path
 
 import matplotlib.image as mpimg
 import pytest
+import torch
 import yaml
 
 from torchrl_crowd.cli import main as cli_main
@@ -205,3 +206,20 @@ def test_learned_models_are_labelled_by_run_directory_even_with_a_dot_in_its_nam
     labels = [label for label, _ in _load_models(recipe, root, "cpu")]
     # a directory as given, RUN_DIR/checkpoints/last.pt by RUN_DIR's name, a file by its stem, a zoo name as given
     assert labels == [str(run), "optimal_c0.5-open_room-3h", "v1.5", "proposed_3c/open_room"]
+
+
+def test_solo_walk_measures_the_offset_from_the_start_goal_line(capsys):
+    """benchmarks/solo_walk.py: a lone walker starts on its line and walks along it (the offset stays
+    well below the walked distance), in every direction alike up to float rounding."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("solo_walk", ROOT / "benchmarks" / "solo_walk.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    offsets, dt = module.lateral_offsets("proposed_3c_pace/open_room", distance=3.0, directions=4, seconds=1.0, z=1)
+    assert offsets.shape == (4, 11) and dt == pytest.approx(0.1)
+    assert offsets[:, 0].abs().max() < 1e-5 and offsets.abs().max() < 1.0
+    torch.testing.assert_close(offsets, offsets[:1].expand_as(offsets), atol=1e-3, rtol=0)  # rotation-invariant
+    assert module.main(["proposed_3c_pace/open_room", "--directions", "2"]) == 0
+    printed = capsys.readouterr().out
+    assert all(f"| proposed_3c_pace/open_room z={z} |" in printed for z in range(3))  # one row per code
