@@ -8,7 +8,8 @@ Scene, the same on both sides: ``square_cross``, a 3.7 m × 5.6 m room with 4 wa
 * **Ours**: the full env step — ``env.step(model(td))`` then ``step_mdp`` — of ``B`` batched envs,
   rate ``B · steps / s``; the crowd-model call alone on the same states is shown beside it. The
   first 30 steps (compilation, where ORCA's ``compile_solver``, SocialForce's ``compile_force`` and
-  the env's ``compile_collisions``, all ``"auto"``, compile) are timed apart.
+  the env's ``compile_step``, all ``"auto"``, compile) are timed apart. ``--compile-step auto false``
+  adds rows with the env step eager (``compile_step=False``; its dense distances still compile).
 * **Peers**, one scene stepped in a Python loop (their own per-step work only):
   C++ RVO2 (the ``pyrvo`` wheel: ``set_agent_pref_velocity`` for each agent towards its goal, then
   ``do_step``; ORCA parameters as ours, each wall a two-vertex obstacle), PySocialForce
@@ -64,10 +65,10 @@ def scene():
 
 
 # ------------------------------------------------------------------------------------ ours
-def ours(model_name: str, batch: int, steps: int) -> dict:
-    """Full env-step and model-call rates of our batched crowd (B envs)."""
+def ours(model_name: str, batch: int, steps: int, compile_step="auto") -> dict:
+    """Full env-step and model-call rates of our batched crowd (B envs); ``compile_step`` as ``CrowdEnv``'s."""
     env = CrowdEnv(SCENARIO, num_envs=batch, n_humans=N_HUMANS, robot=False, scans=False, seed=0, dt=DT,
-                   compile_raycast=False)
+                   compile_raycast=False, compile_step=compile_step)
     model = crowds.get(model_name)
     state = {"td": env.reset()}
     start = time.perf_counter()
@@ -180,6 +181,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=100, help="timed steps per measurement")
     parser.add_argument("--models", nargs="+", default=["orca", "sfm_c"], choices=sorted(set(COMPARED.values())))
     parser.add_argument("--peers", nargs="*", default=list(PEERS), choices=list(PEERS))
+    parser.add_argument("--compile-step", nargs="+", default=["auto"], choices=["auto", "false"],
+                        help="CrowdEnv(compile_step=...) of our rows; 'auto false' measures both side by side")
     args = parser.parse_args(argv)
     if any(b < 1 for b in args.batch_sizes) or args.steps < 1:
         parser.error(f"--batch-sizes must be >= 1 and --steps >= 1, got {args.batch_sizes}, {args.steps}")
@@ -200,18 +203,20 @@ def main(argv: list[str] | None = None) -> int:
     our_rates = {}
     for model_name in args.models:
         for batch in args.batch_sizes:
-            rates = ours(model_name, batch, args.steps)
-            our_rates[(model_name, batch)] = rates["full"][0]
-            print(f"ours {model_name:<8} B={batch:<5} full env step {rates['full'][0]:>12,.0f} env-steps/s "
-                  f"({rates['full'][1]:,.0f}); model call alone {rates['model'][0]:>12,.0f} "
-                  f"({rates['model'][1]:,.0f}); first 30 steps {rates['first_calls_s']:.1f} s", flush=True)
+            for step_choice in args.compile_step:
+                rates = ours(model_name, batch, args.steps, "auto" if step_choice == "auto" else False)
+                our_rates[(model_name, batch, step_choice)] = rates["full"][0]
+                print(f"ours {model_name:<8} B={batch:<5} compile_step={step_choice:<5} full env step "
+                      f"{rates['full'][0]:>12,.0f} env-steps/s ({rates['full'][1]:,.0f}); model call alone "
+                      f"{rates['model'][0]:>12,.0f} ({rates['model'][1]:,.0f}); first 30 steps "
+                      f"{rates['first_calls_s']:.1f} s", flush=True)
 
     for name, peer in peer_rates.items():
         model_name = COMPARED[name]
-        for batch in args.batch_sizes:
-            if (model_name, batch) in our_rates:
-                ratio = our_rates[(model_name, batch)] / peer
-                print(f"ratio ours {model_name} B={batch} (full env step) / {name}: {ratio:.2f}x")
+        for (ours_model, batch, step_choice), rate in our_rates.items():
+            if ours_model == model_name:
+                print(f"ratio ours {model_name} B={batch} compile_step={step_choice} (full env step) / {name}: "
+                      f"{rate / peer:.2f}x")
     return 0
 
 

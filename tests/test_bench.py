@@ -69,11 +69,12 @@ def test_bench_crowds_skips_a_peer_that_is_not_installed_and_says_so(monkeypatch
     monkeypatch.setattr(script, "jupedsim_step", lambda steps, dt: (1e-3, 1e-3))  # a stand-in peer
     monkeypatch.setitem(script.PEERS, "JuPedSim SFM, dt 0.1", ("jupedsim", script.jupedsim_step, {"dt": 0.1}))
     assert script.main(["--batch-sizes", "2", "--steps", "2", "--models", "sfm_c",
-                        "--peers", "PySocialForce", "JuPedSim SFM, dt 0.1"]) == 0
+                        "--peers", "PySocialForce", "JuPedSim SFM, dt 0.1", "--compile-step", "auto", "false"]) == 0
     out = capsys.readouterr().out
     assert "PySocialForce: not installed (module 'pysocialforce'); skipped" in out
-    assert "ours sfm_c    B=2" in out
-    assert "ratio ours sfm_c B=2 (full env step) / JuPedSim SFM, dt 0.1:" in out
+    assert "ours sfm_c    B=2     compile_step=auto" in out and "compile_step=false" in out
+    assert "ratio ours sfm_c B=2 compile_step=auto (full env step) / JuPedSim SFM, dt 0.1:" in out
+    assert "ratio ours sfm_c B=2 compile_step=false (full env step) / JuPedSim SFM, dt 0.1:" in out
     assert "/ PySocialForce" not in out.split("not installed")[1]
 
 

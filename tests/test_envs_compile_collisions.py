@@ -1,4 +1,4 @@
-"""``CrowdEnv(compile_collisions=...)``: the compiled dense distances of the collision test change nothing."""
+"""``CrowdEnv(compile_collisions=...)`` and ``compile_step=...``: the compiled kernels change nothing but rounding."""
 
 import pytest
 import torch
@@ -20,26 +20,30 @@ def test_small_batches_stay_eager_and_bad_compile_choice_raises():
 
 @pytest.mark.slow
 @pytest.mark.filterwarnings("ignore:torchrl_crowd. compiling")
-@pytest.mark.parametrize("scenario, robot", [("square_cross", False), ("circle_cross", True)])
-def test_compiled_collision_distances_give_the_eager_steps(scenario, robot):
-    # the same seeded random actions (dt 0.25 s: many wall and agent contacts) on both envs
+@pytest.mark.parametrize("option, scenario, robot", [("compile_collisions", "square_cross", False),
+                                                     ("compile_collisions", "circle_cross", True),
+                                                     ("compile_step", "circle_cross", True)])
+def test_compiled_kernels_give_the_eager_steps(option, scenario, robot, step_side_by_side):
+    # the same seeded random actions (dt 0.25 s: many wall and agent contacts) on both envs. The compiled
+    # distances give bitwise the eager positions; the compiled whole step rounds differently (same flags)
     envs = [CrowdEnv(scenario, num_envs=64, n_humans=5, robot=robot, scans=False, seed=1, dt=0.25,
-                     compile_collisions=choice) for choice in (False, True)]
+                     **{option: choice}) for choice in (False, True)]
+    assert envs[1].compiles_collisions if option == "compile_collisions" else envs[1].compiles_step
+    exact = ("position", "velocity") if option == "compile_collisions" else ()
     tds = [env.reset() for env in envs]
     generator = torch.Generator().manual_seed(0)
     collisions = 0
     for _ in range(40):
-        actions = {group: torch.rand(64, n, 2, generator=generator) * 2 - 1
-                   for group, n in (("humans", 5), ("robot", 1)) if group in envs[0].group_names}
-        for td in tds:
-            for group, action in actions.items():
-                td[group, "action"] = action.clone()
-        stepped = [env.step(td) for env, td in zip(envs, tds)]
+        stepped = step_side_by_side(envs, tds, generator)
         eager, compiled = (td["next"] for td in stepped)
-        for group in actions:
-            for key in ("collided", "reached_goal", "active", "position", "velocity"):
+        for group in envs[0].group_names:
+            for key in ("collided", "reached_goal", "active", *exact):
                 assert torch.equal(eager[group, "info", key], compiled[group, "info", key]), (group, key)
-            torch.testing.assert_close(compiled[group, "info", "min_separation"], eager[group, "info", "min_separation"])
+            for key in ("position", "velocity", "min_separation", "reward_progress"):
+                torch.testing.assert_close(compiled[group, "info", key], eager[group, "info", key], atol=1e-5,
+                                           rtol=1e-5)
+            assert torch.equal(eager[group, "done"], compiled[group, "done"])
         collisions += int(eager["humans", "info", "collided"].sum())
         tds = [step_mdp(td) for td in stepped]
     assert collisions > 0  # the test exercised the contact path
+    assert envs[1]._pos.is_contiguous()  # the env keeps its row-major state

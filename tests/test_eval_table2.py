@@ -184,6 +184,11 @@ def test_missing_robot_and_crowd_skip_or_raise(robot_runs, tmp_path):
     ({"scenarios": [{**SCENARIOS[0], "n_humans": 0}]}, r"scenarios\[0\].n_humans: expected a positive int"),
     ({"robustness": [{**SCENARIOS[0], "scenario": "maze"}]}, r"robustness\[0\].scenario: unknown scenario 'maze'"),
     ({"scenarios": [SCENARIOS[0], SCENARIOS[0]]}, "scenarios: scenario names must be unique"),
+    ({"scenarios": [{**SCENARIOS[1], "scenario_options": {"robot_start": "north"}}]},
+     r"scenarios\[0\].scenario_options: circle_cross rejected .*unknown robot_start 'north'"),
+    ({"scenarios": [{**SCENARIOS[1], "scenario_options": {"robot_begins": "south"}}]},
+     r"scenarios\[0\].scenario_options: circle_cross rejected"),
+    ({"scenarios": [{**SCENARIOS[1], "scenario_options": "south"}]}, r"scenarios\[0\].scenario_options: expected a mapping"),
 ])
 def test_bad_recipe_raises_naming_the_key(tmp_path, changes, key):
     recipe = _write_recipe(tmp_path / "bad.yaml", **{"robots": {"tiny": "dmca/sfm_c"}, **changes})
@@ -205,6 +210,30 @@ def test_overrides_and_defaults(tmp_path):
     shipped, _ = load_table2_recipe(ROOT / "recipes/eval/table2.yaml")
     assert shipped["episodes"] == 500 and len(shipped["scenarios"]) == 7 and shipped["missing"] == "skip"
     assert {e["n_humans"] for e in shipped["scenarios"]} == {4}
+    # the paper's circle crossing is CrowdNav's: the robot crosses from the south
+    assert all(e.get("scenario_options") == {"robot_start": "south"}
+               for e in shipped["scenarios"] if e["scenario"] == "circle_cross")
+
+
+def test_scenario_options_reach_the_evaluated_env(robot_runs):
+    from torchrl_crowd.eval.table2 import _evaluate_cell
+
+    policy = RobotPolicy.load(robot_runs[0])
+    entry = {"name": "cc", "scenario": "circle_cross", "crowd": "orca", "n_humans": 2,
+             "scenario_options": {"robot_start": "south"}}
+    seen = []
+    original = policy.make_env
+
+    def spy(**kwargs):
+        env = original(**kwargs)
+        seen.append((kwargs["scenario"], env.reset()["world", "position"][:, -1]))
+        return env
+
+    policy.make_env = spy
+    summary, _ = _evaluate_cell(policy, entry, "orca", num_envs=4, seed=0, device="cpu", episodes=4, where="cc")
+    scenario, robot_start = seen[0]
+    assert scenario.robot_start == "south" and summary.episodes == 4
+    assert torch.allclose(robot_start, torch.tensor([0.0, -3.2]).expand(4, 2), atol=1e-5)
 
 
 def test_cli_bad_recipe_exits_2_with_one_line(tmp_path, capsys):

@@ -35,6 +35,27 @@ def test_circle_cross_goals_are_opposite():
     assert eps.walls.shape == (64, 4, 2, 2)
 
 
+def test_circle_cross_south_start_is_crowdnavs_fixed_crossing():
+    generator = torch.Generator().manual_seed(0)
+    eps = CircleCross(robot_start="south").sample(256, 5, True, generator, "cpu")
+    robot_start, robot_goal = eps.start[:, 5], eps.goal[:, 5]
+    assert torch.allclose(robot_start, torch.tensor([0.0, -3.2]).expand(256, 2), atol=1e-5)
+    assert torch.allclose(robot_goal, torch.tensor([0.0, 3.2]).expand(256, 2), atol=1e-5)
+    # the humans keep distinct slots away from the robot (the scenario's start clearance holds)
+    separation, _ = CircleCross().start_clearance(True)
+    distance = torch.cdist(eps.start, eps.start) + torch.eye(6) * 100
+    assert distance.min() >= separation - 1e-5
+    assert eps.start[:, :5].std(0).min() > 1.0  # the humans still start anywhere on the circle
+    # without a robot, or with "random", the robot is drawn like a human (the default, unchanged)
+    default = CircleCross().sample(256, 5, True, torch.Generator().manual_seed(0), "cpu")
+    again = CircleCross(robot_start="random").sample(256, 5, True, torch.Generator().manual_seed(0), "cpu")
+    assert torch.equal(default.start, again.start) and default.start[:, 5, 1].max() > 0
+    no_robot = CircleCross(robot_start="south").sample(8, 5, False, torch.Generator().manual_seed(0), "cpu")
+    assert torch.equal(no_robot.start, CircleCross().sample(8, 5, False, torch.Generator().manual_seed(0), "cpu").start)
+    with pytest.raises(ValueError, match="unknown robot_start 'north'.*south"):
+        CircleCross(robot_start="north")
+
+
 def test_square_cross_humans_come_from_four_sides_and_robot_from_bottom_left():
     sc = SquareCross()
     eps = sc.sample(128, 4, True, torch.Generator().manual_seed(0), "cpu")

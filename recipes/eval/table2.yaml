@@ -32,24 +32,30 @@ robots:
 # Proposed(3C) against each baseline, per network)
 reference: [dmca_proposed_3c, drl_vo_proposed_3c]
 
-# the 7 unseen test scenarios (crowd: rule-based name, crowd-zoo name or checkpoint path)
+# the 7 unseen test scenarios (crowd: rule-based name, crowd-zoo name or checkpoint path;
+# scenario_options: passed to the scenario's constructor). In circle_cross the robot crosses from
+# (0, -R) to (0, R) as in CrowdNav, the circle crossing the paper cites; the robustness suite below
+# keeps the harder variant with the robot on a random slot of the circle.
 scenarios:
   - {name: sc_proposed, scenario: square_cross, crowd: proposed_3c/square_cross, n_humans: 4}
   - {name: sc_p_rl, scenario: square_cross, crowd: p_rl/square_cross, n_humans: 4}
   - {name: sc_sfm_c, scenario: square_cross, crowd: sfm_c, n_humans: 4}
   - {name: sc_sfm_a, scenario: square_cross, crowd: sfm_a, n_humans: 4}
-  - {name: cc_proposed, scenario: circle_cross, crowd: proposed_3c/circle_cross, n_humans: 4}
-  - {name: cc_p_rl, scenario: circle_cross, crowd: p_rl/circle_cross, n_humans: 4}
-  - {name: cc_sfm_a, scenario: circle_cross, crowd: sfm_a, n_humans: 4}
+  - {name: cc_proposed, scenario: circle_cross, scenario_options: {robot_start: south}, crowd: proposed_3c/circle_cross, n_humans: 4}
+  - {name: cc_p_rl, scenario: circle_cross, scenario_options: {robot_start: south}, crowd: p_rl/circle_cross, n_humans: 4}
+  - {name: cc_sfm_a, scenario: circle_cross, scenario_options: {robot_start: south}, crowd: sfm_a, n_humans: 4}
 
-# crowds no robot was trained with: other rule-based models, Proposed(6C), denser crowds, another room
+# crowds no robot was trained with: other rule-based models, Proposed(6C), denser crowds, another room,
+# and circle_cross with the robot starting anywhere on the circle (any direction of travel)
 # (open_room holds at most 3 humans next to a robot)
 robustness:
   - {name: sc_orca, scenario: square_cross, crowd: orca, n_humans: 4}
   - {name: sc_pt_orca, scenario: square_cross, crowd: pt_orca, n_humans: 4}
   - {name: sc_const_vel, scenario: square_cross, crowd: constant_velocity, n_humans: 4}
   - {name: sc_proposed_6c, scenario: square_cross, crowd: proposed_6c/square_cross, n_humans: 4}
-  - {name: cc_proposed_6c, scenario: circle_cross, crowd: proposed_6c/circle_cross, n_humans: 4}
+  - {name: cc_proposed_6c, scenario: circle_cross, scenario_options: {robot_start: south}, crowd: proposed_6c/circle_cross, n_humans: 4}
+  - {name: cc_any_proposed, scenario: circle_cross, crowd: proposed_3c/circle_cross, n_humans: 4}
+  - {name: cc_any_sfm_a, scenario: circle_cross, crowd: sfm_a, n_humans: 4}
   - {name: sc_dense_proposed, scenario: square_cross, crowd: proposed_3c/square_cross, n_humans: 8}
   - {name: sc_dense_sfm_a, scenario: square_cross, crowd: sfm_a, n_humans: 8}
   - {name: or_proposed, scenario: open_room, crowd: proposed_3c/open_room, n_humans: 3}

@@ -7,6 +7,7 @@ The key layout is documented in ``docs/tensordict.md``.
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -18,10 +19,9 @@ from torchrl.data import Composite
 from torchrl.envs import EnvBase
 
 from .. import scenarios as scenario_lib
-from ..sim.geometry import (cast_rays, _cast_chunk, pairwise_surface_distance, point_segment_distance, ray_offsets,
-                            swept_disc_contacts, swept_disc_segment_contact, wrap_angle)
+from ..sim.geometry import cast_rays, _cast_chunk, pairwise_surface_distance, point_segment_distance, ray_offsets, wrap_angle
 from ..sim.compile import MaybeCompiled, check_compile_choice
-from ..sim.kinematics import holonomic_step, unicycle_step
+from .physics import REWARD_COLUMNS, StepConfig, advance, move, resolve
 from .specs import INFO_FLOAT_KEYS, OBSERVATION_MODES, done_spec, group_action_spec, group_observation_spec, world_spec
 
 __all__ = ["CrowdEnv", "RewardParams", "REWARD_TERMS", "REWARD_WEIGHT_TERMS"]
@@ -34,6 +34,8 @@ AUTO_COMPILE_MIN_RAYS = 64 * 6 * 720
 #: ``compile_collisions="auto"`` compiles the end-of-step distances (agent–wall, agent–agent) from this many
 #: agents per step (B × A; the measured gain, ``docs/benchmarks.md``, grows from there)
 AUTO_COMPILE_MIN_AGENTS = 4096
+#: ``compile_step="auto"`` compiles the whole physics step from this many agents per step (B × A)
+AUTO_COMPILE_STEP_MIN_AGENTS = 4096
 #: the terms of eq. (1)–(2), in the order of ``(G, "info", "reward_<term>")``
 REWARD_TERMS = ("goal", "collision", "progress", "discomfort")
 #: which terms each entry of a per-agent ``(G, "condition", "reward_weights")`` scales: CCP's
@@ -257,6 +259,13 @@ class CrowdEnv(EnvBase):
             close pairs stays eager): ``"auto"`` (default) from :data:`AUTO_COMPILE_MIN_AGENTS`
             agents per step (``B × A``), ``True`` always, ``False`` never; same fallback as
             ``compile_raycast``. Both compute the same (to float rounding).
+        compile_step: ``torch.compile`` the whole physics of a step (motion, swept collisions with the
+            exact test on every agent and pair, goals, reward, endings: :func:`~torchrl_crowd.envs.physics.advance`)
+            into two fused kernels: ``False`` (default: on the measured CPUs it is no faster,
+            ``docs/benchmarks.md``), ``"auto"`` from :data:`AUTO_COMPILE_STEP_MIN_AGENTS` agents per
+            step (``B × A``), ``True`` always. Without it ``compile_collisions`` applies. The compiled
+            step has no ``nonzero`` (no host synchronisation on a GPU). Same fallback as
+            ``compile_raycast``; the same state, flags and reward to float rounding.
         scan_done: cast the scans of agents whose episode is over (done, or padding) too. ``False``
             gives them ``max_range`` everywhere and casts only the rays of the agents still walking
             (eagerly: their number changes every step): a loop whose policy ignores finished agents,
@@ -310,6 +319,7 @@ class CrowdEnv(EnvBase):
         out_of_bounds: str = "clip",
         compile_raycast: bool | str = "auto",
         compile_collisions: bool | str = "auto",
+        compile_step: bool | str = False,
         scan_done: bool = True,
         scenario_kwargs: dict | None = None,
         observation_mode: str = "nested",
@@ -418,6 +428,11 @@ class CrowdEnv(EnvBase):
         self._is_robot = torch.zeros(self.n_agents, dtype=torch.bool, device=dev)
         if robot:
             self._is_robot[-1] = True
+        # [8, A]: every agent's reward parameters (the robot's or the humans'), rows physics.REWARD_COLUMNS
+        self._reward_table = torch.stack([
+            torch.where(self._is_robot, getattr(self.rewards["robot"], name), getattr(self.rewards["humans"], name))
+            for name in REWARD_COLUMNS]).float()
+        self._max_steps_tensor = torch.as_tensor(self._max_steps, dtype=torch.long, device=dev)
         # what a crowd model checks its settings against on its first step (published in "world")
         self._holonomic = ~self._is_robot & (human_kinematics == "holonomic")
         self._fov_deg = torch.where(self._is_robot, self.robot_fov_deg, self.human_fov_deg).float()
@@ -437,6 +452,19 @@ class CrowdEnv(EnvBase):
             for fn, name in ((point_segment_distance, "the wall distances"),
                              (pairwise_surface_distance, "the agent distances")))
         self.compiles_collisions = self._wall_distance.uses_compiled(num_envs * self.n_agents)
+        # the physics of a step (motion, swept collisions, goals, reward, endings) as one tensor function
+        self._step_config = StepConfig(
+            dt=self.dt, goal_tolerance=self.goal_tolerance, max_range=self.max_range,
+            n_holonomic=n_humans if human_kinematics == "holonomic" else 0, on_done=on_done,
+            charges_turns=self._charges_turns, charges_detours=self._charges_detours,
+            weight_terms=self.reward_weight_terms)
+        self._step_config_dense = dataclasses.replace(self._step_config, dense=True)
+        # row-major inputs: batch-innermost copies of the whole state cost more than they save (docs/benchmarks.md)
+        step_choice = check_compile_choice("compile_step", compile_step)
+        self._move_kernel, self._resolve_kernel = (
+            MaybeCompiled(fn, name, step_choice, AUTO_COMPILE_STEP_MIN_AGENTS)
+            for fn, name in ((move, "the env step (motion and walls)"), (resolve, "the env step (contacts and reward)")))
+        self.compiles_step = self._move_kernel.uses_compiled(num_envs * self.n_agents)
         self._rng = torch.Generator(device=dev)
         self._set_seed(seed)
 
@@ -607,64 +635,24 @@ class CrowdEnv(EnvBase):
     def _advance(self, tensordict: TensorDictBase) -> TensorDictBase:
         speed, turn, holo = self._actions_to_motion(tensordict)
         weights = self._reward_weights(tensordict)  # checked, like the actions, before any state moves
-        moving = self._present & ~(self._terminated | self._truncated)  # [B, A] agents still in their episode
-        dist_before = torch.linalg.vector_norm(self._goal - self._pos, dim=-1)
-        heading_before = self._heading
-
-        pos, heading, vel = unicycle_step(self._pos, self._heading, speed, turn, self.dt)
-        if self.human_kinematics == "holonomic":
-            h = self._slices["humans"]
-            hp, hh, hv = holonomic_step(self._pos[:, h], self._heading[:, h], holo[:, h], self.dt)
-            pos, heading, vel = pos.clone(), heading.clone(), vel.clone()
-            pos[:, h], heading[:, h], vel[:, h] = hp, hh, hv
-        m2 = moving.unsqueeze(-1)
-        start = self._pos
-        pos = torch.where(m2, pos, start)
-        vel = torch.where(m2, vel, torch.zeros_like(vel))
-        # collisions are tested along the whole straight move of the step (swept discs), so no step
-        # length lets an agent pass through a wall or another agent unflagged. An agent touching a
-        # wall stops at the contact point; steps without contact keep their end position as is.
-        size = self.num_envs * self.n_agents  # the work of the (maybe compiled) dense distances
-        at_wall = self._wall_distance(size, pos, self._walls) if self.n_walls else None
-        hit_wall, wall_fraction = swept_disc_segment_contact(start, pos, self._radius, self._walls, at_wall)
-        stopped = moving & hit_wall
-        pos = torch.where(stopped.unsqueeze(-1), start + wall_fraction.unsqueeze(-1) * (pos - start), pos)
-        vel = torch.where(stopped.unsqueeze(-1), wall_fraction.unsqueeze(-1) * vel, vel)
-        self._pos, self._vel = pos, vel
-        self._heading = torch.where(moving, heading, self._heading)
-        self._steps = self._steps + 1
-
-        # collisions: with present obstacles (active agents, closest approach during the step) and walls
-        contact, surface = swept_disc_contacts(start, self._pos, self._radius, self._active,
-                                               torch.where(stopped, wall_fraction, torch.ones_like(wall_fraction)),
-                                               surface=self._surface_distance(size, self._pos, self._radius, self._active))
-        hit_agent = contact.any(-1)
-        collided = moving & (hit_agent | hit_wall)
-        dist_after = torch.linalg.vector_norm(self._goal - self._pos, dim=-1)
-        reached = moving & ~collided & (dist_after < self.goal_tolerance)
-        self._collided, self._reached = collided, reached
-
-        min_sep = surface.amin(-1).clamp_max(self.max_range)
-        turned = wrap_angle(self._heading - heading_before).abs() if self._charges_turns else None
-        walked = torch.linalg.vector_norm(self._pos - start, dim=-1) if self._charges_detours else None
-        self._event_reward = self._reward_terms(collided, reached, dist_before - dist_after, min_sep, moving,
-                                                weights, turned, walked)
-        self._min_sep = min_sep
-
-        # episode bookkeeping
-        timeout = (self._steps >= self._max_steps).unsqueeze(-1)
-        if self.on_done == "new_goal":
-            old_goal = self._goal
-            self._goal = torch.where(reached.unsqueeze(-1), self._start, self._goal)
-            self._start = torch.where(reached.unsqueeze(-1), old_goal, self._start)
-            finished = collided
-        else:
-            finished = collided | reached
-        padding = ~self._present
-        self._terminated = self._terminated | finished | padding
-        self._truncated = self._truncated | (timeout & ~self._terminated)
-        if self.on_done == "leave":
-            self._active = self._active & ~finished
+        size = self.num_envs * self.n_agents  # the work of a step, for the "auto" compile choices
+        state = {"pos": self._pos, "heading": self._heading, "goal": self._goal, "start": self._start,
+                 "radius": self._radius, "present": self._present, "active": self._active,
+                 "terminated": self._terminated, "truncated": self._truncated, "steps": self._steps,
+                 "max_steps": self._max_steps_tensor, "walls": self._walls}
+        # two compiled halves (the first's results are materialised once); after a failed compilation, eager
+        if self._move_kernel.uses_compiled(size) and self._resolve_kernel.uses_compiled(size):
+            config = self._step_config_dense
+            moved = self._move_kernel(size, config, state, speed, turn, holo)
+            out = self._resolve_kernel(size, config, state, moved, self._reward_table, weights)
+        else:  # eager: the (maybe compiled) dense distances, the exact swept tests on the close pairs only
+            out = advance(self._step_config, state, speed, turn, holo, self._reward_table, weights,
+                          functools.partial(self._wall_distance, size), functools.partial(self._surface_distance, size))
+        self._pos, self._vel, self._heading, self._steps = out["pos"], out["vel"], out["heading"], out["steps"]
+        self._goal, self._start, self._active = out["goal"], out["start"], out["active"]
+        self._terminated, self._truncated = out["terminated"], out["truncated"]
+        self._reached, self._collided, self._min_sep = out["reached"], out["collided"], out["min_sep"]
+        self._event_reward = {name: out[f"reward_{name}"] for name in REWARD_TERMS}
         return self._observe(include_reward=True)
 
     def _reward_weights(self, tensordict: TensorDictBase) -> torch.Tensor | None:
@@ -688,41 +676,6 @@ class CrowdEnv(EnvBase):
         ones = lambda n: torch.ones(B, n, K, device=self.device)  # noqa: E731
         return torch.cat([found[g] if g in found else ones(self._slices[g].stop - self._slices[g].start)
                           for g in self.group_names], dim=1)
-
-    def _reward_terms(self, collided, reached, progress, min_sep, moving, weights=None,
-                      turned=None, walked=None) -> dict[str, torch.Tensor]:
-        """Weighted terms of eq. (1)–(2), each ``[B, A]``; they sum to ``r_main``.
-
-        ``turned`` / ``walked`` ``[B, A]`` (optional): each agent's heading change (rad) and step
-        length (m) over the step, for the turn penalty ``c_ω`` and the detour penalty ``c_p`` of
-        :class:`RewardParams`.
-
-        ``weights`` ``[B, A, K]`` (optional) scales, per agent, the terms of each group of
-        :attr:`reward_weight_terms` (CCP's w_g and w_ca by default).
-        """
-        per_agent = lambda attr: torch.where(  # noqa: E731
-            self._is_robot, getattr(self.rewards["robot"], attr), getattr(self.rewards["humans"], attr))
-        r_goal, r_coll = per_agent("goal"), per_agent("collision")
-        d_comf, a1, a2 = per_agent("comfort_distance"), per_agent("progress_weight"), per_agent("discomfort_weight")
-        costs = per_agent("time_penalty") * self.dt  # the optional effort costs, charged with the progress
-        if turned is not None:
-            costs = costs + per_agent("turn_penalty") * turned
-        if walked is not None:
-            costs = costs + per_agent("detour_penalty") * (walked - progress).clamp_min(0.0)
-        shaping = moving & ~collided & ~reached
-        zero = torch.zeros_like(progress)
-        discomfort = torch.where(min_sep < d_comf, min_sep - d_comf, zero)
-        terms = {
-            "goal": torch.where(reached, r_goal.expand_as(zero), zero),
-            "collision": torch.where(collided, r_coll.expand_as(zero), zero),
-            "progress": torch.where(shaping, a1 * progress - costs, zero),
-            "discomfort": torch.where(shaping, a2 * discomfort, zero),
-        }
-        if weights is not None:
-            for k, names in enumerate(self.reward_weight_terms):
-                for name in names:
-                    terms[name] = terms[name] * weights[..., k]
-        return terms
 
     # ------------------------------------------------------------------ observation
     def _scan(self) -> torch.Tensor:

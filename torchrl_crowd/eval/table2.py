@@ -65,6 +65,9 @@ DEFAULT_TABLE2_RECIPE: dict[str, Any] = {
 
 #: the keys of one scenario entry (all required)
 SCENARIO_KEYS = ("name", "scenario", "crowd", "n_humans")
+#: optional keys of a scenario entry: ``scenario_options`` go to the scenario's constructor
+#: (e.g. ``{robot_start: south}`` for :class:`~torchrl_crowd.scenarios.CircleCross`)
+SCENARIO_OPTIONAL_KEYS = ("scenario_options",)
 
 _MISSING = ("error", "skip")
 
@@ -315,7 +318,11 @@ class Table2Result:
                 z, p = row[f"z_vs_{ref}"], row[f"p_vs_{ref}"]
                 cells.append("—" if math.isnan(z) else f"{z:.2f} ({p:.3g})")
             lines.append("| " + " | ".join(cells) + " |")
-        described = [f"`{e['name']}` = {e['scenario']}, crowd `{e['crowd']}`, {e['n_humans']} humans"
+        def scenario_text(entry):
+            options = entry.get("scenario_options")
+            return entry["scenario"] + (" (" + ", ".join(f"{k}={v}" for k, v in options.items()) + ")" if options else "")
+
+        described = [f"`{e['name']}` = {scenario_text(e)}, crowd `{e['crowd']}`, {e['n_humans']} humans"
                      for e in self.scenarios]
         lines += ["", "Scenarios: " + "; ".join(described) + "."]
         lines += ["", "SR: success rate pooled over the scenarios; SR STD: std (ddof 0) of the per-scenario SR; "
@@ -572,9 +579,12 @@ def evaluate_robots(
 def _evaluate_cell(policy, entry: Mapping[str, Any], crowd, num_envs: int, seed: int, device, episodes: int,
                    where: str) -> tuple[NavigationSummary, float]:
     """One (robot, seed, scenario) of Table II: ``(summary, seconds)``; runs in this or a worker process."""
+    from torchrl_crowd.scenarios import get as get_scenario
+
     tic = time.perf_counter()
+    scenario = get_scenario(entry["scenario"], **entry.get("scenario_options", {}))
     try:
-        env = policy.make_env(scenario=entry["scenario"], crowd=crowd, n_humans=entry["n_humans"], num_envs=num_envs,
+        env = policy.make_env(scenario=scenario, crowd=crowd, n_humans=entry["n_humans"], num_envs=num_envs,
                               seed=seed, device=device)
     except RecipeError as err:  # e.g. a learned crowd trained with other scan settings than the robot
         raise RecipeError(f"{where}: {err}") from None
@@ -602,8 +612,9 @@ def _check_scenario(entry: Any, key: str) -> dict[str, Any]:
     if not isinstance(entry, Mapping):
         raise RecipeError(f"{key}: expected a mapping with keys {list(SCENARIO_KEYS)}, got {entry!r}.")
     for name in entry:
-        if name not in SCENARIO_KEYS:
-            raise RecipeError(f"{key}.{name}: unknown key; a scenario has the keys {list(SCENARIO_KEYS)}.")
+        if name not in SCENARIO_KEYS + SCENARIO_OPTIONAL_KEYS:
+            raise RecipeError(f"{key}.{name}: unknown key; a scenario has the keys {list(SCENARIO_KEYS)} "
+                              f"(and optionally {list(SCENARIO_OPTIONAL_KEYS)}).")
     for name in SCENARIO_KEYS:
         if name not in entry:
             raise RecipeError(f"{key}.{name}: missing; a scenario needs {list(SCENARIO_KEYS)}.")
@@ -617,11 +628,21 @@ def _check_scenario(entry: Any, key: str) -> dict[str, Any]:
         raise RecipeError(f"{key}.n_humans: expected a positive int, got {n_humans!r}.")
     from torchrl_crowd.scenarios import get as get_scenario
 
+    options = entry.get("scenario_options", {})
+    if not isinstance(options, Mapping):
+        raise RecipeError(f"{key}.scenario_options: expected a mapping of {entry['scenario']} options, got {options!r}.")
+    try:
+        scenario = get_scenario(entry["scenario"], **options)
+    except (TypeError, ValueError) as err:
+        raise RecipeError(f"{key}.scenario_options: {entry['scenario']} rejected {dict(options)} ({err}).") from None
     try:  # capacity with a robot, before hours of evaluation
-        get_scenario(entry["scenario"]).check_humans(n_humans, True)
+        scenario.check_humans(n_humans, True)
     except ValueError as err:
         raise RecipeError(f"{key}.n_humans: {err}") from None
-    return {name: entry[name] for name in SCENARIO_KEYS}
+    checked = {name: entry[name] for name in SCENARIO_KEYS}
+    if options:
+        checked["scenario_options"] = dict(options)
+    return checked
 
 
 def _check_int(recipe: Mapping, key: str, minimum: int) -> None:

@@ -219,17 +219,27 @@ def disc_overlaps(centers: torch.Tensor, radii: torch.Tensor, present: torch.Ten
 SWEEP_SLACK = 1e-3
 
 
-def _cross(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """z-component of the 2-D cross product ``a × b`` over the last dim: ``[..., 2] → [...]``."""
-    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+# The swept tests below work per coordinate, on (x, y) pairs of tensors over the leading dims, rather
+# than on [..., 2] tensors: no op runs over a trailing dim of 2, so both eager torch and a compiled step
+# vectorise over the agents and walls (4-10x faster compiled, docs/benchmarks.md).
+def _xy(points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``[..., 2]`` → ``(x [...], y [...])``."""
+    return points[..., 0], points[..., 1]
+
+
+def _point_to_segment_xy(px, py, sx, sy, ex, ey) -> torch.Tensor:
+    """Distance from the points ``(px, py)`` to the segments ``start + u·edge, u ∈ [0, 1]`` (all broadcast):
+    metres. A zero-length segment is its start point."""
+    rx, ry = px - sx, py - sy
+    u = ((rx * ex + ry * ey) / (ex * ex + ey * ey).clamp_min(1e-12)).clamp(0.0, 1.0)
+    ax, ay = rx - u * ex, ry - u * ey
+    return (ax * ax + ay * ay).sqrt()
 
 
 def _point_to_segment(points: torch.Tensor, start: torch.Tensor, edge: torch.Tensor) -> torch.Tensor:
     """Distance from ``points`` to the segments ``start + u·edge, u ∈ [0, 1]`` (all ``[..., 2]``,
     broadcast): ``[...]`` metres. A zero-length segment is its start point."""
-    rel = points - start
-    u = ((rel * edge).sum(-1) / (edge * edge).sum(-1).clamp_min(1e-12)).clamp(0.0, 1.0)
-    return torch.linalg.vector_norm(rel - u.unsqueeze(-1) * edge, dim=-1)
+    return _point_to_segment_xy(*_xy(points), *_xy(start), *_xy(edge))
 
 
 def linear_closest_approach(relative_start: torch.Tensor, relative_end: torch.Tensor) -> torch.Tensor:
@@ -245,6 +255,33 @@ def linear_closest_approach(relative_start: torch.Tensor, relative_end: torch.Te
     return _point_to_segment(torch.zeros_like(relative_start), relative_start, relative_end - relative_start)
 
 
+def _segment_segment_distance_xy(sx, sy, ex, ey, ax, ay, bx, by, at_end=None) -> torch.Tensor:
+    """:func:`segment_segment_distance` of the moves ``(sx, sy) → (ex, ey)`` to the walls ``(ax, ay) → (bx, by)``,
+    per coordinate (broadcast); ``at_end``, the distance of the move's end to the wall, when known."""
+    wx, wy = bx - ax, by - ay
+    if at_end is None:
+        at_end = _point_to_segment_xy(ex, ey, ax, ay, wx, wy)
+    at_start = _point_to_segment_xy(sx, sy, ax, ay, wx, wy)
+    mx, my = ex - sx, ey - sy
+    from_a = _point_to_segment_xy(ax, ay, sx, sy, mx, my)  # wall endpoints to the move
+    from_b = _point_to_segment_xy(bx, by, sx, sy, mx, my)
+    # proper crossing: each segment's endpoints strictly on both sides of the other's line
+    # (touching and collinear cases already read 0 through the endpoint distances)
+    side_a = mx * (ay - sy) - my * (ax - sx)
+    side_b = mx * (by - sy) - my * (bx - sx)
+    side_start = wx * (sy - ay) - wy * (sx - ax)
+    side_end = wx * (ey - ay) - wy * (ex - ax)
+    crosses = (side_a * side_b < 0) & (side_start * side_end < 0)
+    closest = torch.minimum(torch.minimum(at_end, at_start), torch.minimum(from_a, from_b))
+    return torch.where(crosses, torch.zeros_like(closest), closest)
+
+
+def _walls_xy(segments: torch.Tensor):
+    """``[B, W, 2, 2]`` walls → ``(ax, ay, bx, by)``, each ``[B, 1, W]`` (broadcast against ``[B, A, 1]``)."""
+    return (segments[:, None, :, 0, 0], segments[:, None, :, 0, 1], segments[:, None, :, 1, 0],
+            segments[:, None, :, 1, 1])
+
+
 def segment_segment_distance(starts: torch.Tensor, ends: torch.Tensor, segments: torch.Tensor) -> torch.Tensor:
     """Distance between each agent's move (the segment ``start → end``) and each wall segment.
 
@@ -257,22 +294,9 @@ def segment_segment_distance(starts: torch.Tensor, ends: torch.Tensor, segments:
         endpoint-to-segment distances. The distance from ``ends`` is computed exactly as
         :func:`point_segment_distance` does, so the result never exceeds it.
     """
-    at_end = point_segment_distance(ends, segments)
-    at_start = point_segment_distance(starts, segments)
-    wall_a = segments[:, None, :, 0, :]  # [B, 1, W, 2]
-    wall_b = segments[:, None, :, 1, :]
-    move = (ends - starts).unsqueeze(2)  # [B, A, 1, 2]
-    origin = starts.unsqueeze(2)
-    from_a = _point_to_segment(wall_a, origin, move)  # wall endpoints to the move
-    from_b = _point_to_segment(wall_b, origin, move)
-    # proper crossing: each segment's endpoints strictly on both sides of the other's line
-    # (touching and collinear cases already read 0 through the endpoint distances)
-    wall_edge = wall_b - wall_a
-    side_a, side_b = _cross(move, wall_a - origin), _cross(move, wall_b - origin)
-    side_start, side_end = _cross(wall_edge, origin - wall_a), _cross(wall_edge, ends.unsqueeze(2) - wall_a)
-    crosses = (side_a * side_b < 0) & (side_start * side_end < 0)
-    closest = torch.minimum(torch.minimum(at_end, at_start), torch.minimum(from_a, from_b))
-    return torch.where(crosses, torch.zeros_like(closest), closest)
+    column = lambda t: t.unsqueeze(-1)  # noqa: E731  [B, A] -> [B, A, 1]
+    return _segment_segment_distance_xy(column(starts[..., 0]), column(starts[..., 1]), column(ends[..., 0]),
+                                        column(ends[..., 1]), *_walls_xy(segments))
 
 
 def _first_wall_contact(
@@ -282,16 +306,18 @@ def _first_wall_contact(
     :func:`swept_disc_segment_contact`): ``(touching [B, A] bool, fraction [B, A])``, the fraction
     ``+inf`` where no wall is touched."""
     radius = radii.unsqueeze(-1)  # [B, A, 1]
-    touching = segment_segment_distance(starts, ends, segments) < radius  # [B, A, W]
-    move = (ends - starts).unsqueeze(2)  # [B, A, 1, 2]
-    wall_a = segments[:, None, :, 0, :]  # [B, 1, W, 2]
-    wall_edge = segments[:, None, :, 1, :] - wall_a
-    length = torch.linalg.vector_norm(wall_edge, dim=-1)  # [B, 1, W]
-    tangent = wall_edge / length.clamp_min(1e-12).unsqueeze(-1)
-    rel = starts.unsqueeze(2) - wall_a  # [B, A, W, 2]
+    sx, sy, ex, ey = (t.unsqueeze(-1) for t in (starts[..., 0], starts[..., 1], ends[..., 0], ends[..., 1]))
+    ax, ay, bx, by = _walls_xy(segments)  # [B, 1, W]
+    touching = _segment_segment_distance_xy(sx, sy, ex, ey, ax, ay, bx, by) < radius  # [B, A, W]
+    mx, my = ex - sx, ey - sy  # the move
+    wx, wy = bx - ax, by - ay  # the wall's edge
+    length = (wx * wx + wy * wy).sqrt()
+    safe_length = length.clamp_min(1e-12)
+    tx, ty = wx / safe_length, wy / safe_length  # the wall's tangent
+    rx, ry = sx - ax, sy - ay
     # the flat sides of the capsule around the wall: |h(t)| = r with the foot point on the wall
-    h0, h_rate = _cross(tangent, rel), _cross(tangent, move)
-    along0, along_rate = (rel * tangent).sum(-1), (move * tangent).sum(-1)
+    h0, h_rate = tx * ry - ty * rx, tx * my - ty * mx
+    along0, along_rate = rx * tx + ry * ty, mx * tx + my * ty
     closing = -torch.where(h0 >= 0, 1.0, -1.0) * h_rate  # > 0 when moving towards the wall's line
     t_side = (h0.abs() - radius) / torch.where(closing > 0, closing, 1.0)
     foot = along0 + t_side * along_rate
@@ -300,11 +326,11 @@ def _first_wall_contact(
     already = (h0.abs() < radius) & (along0 >= 0) & (along0 <= length) & (length > 1e-9)
     t_first = torch.where(already, torch.zeros_like(t_first), t_first)
     # the round caps: |start + t·move − endpoint| = r, the smaller root
-    speed2 = (move * move).sum(-1)
-    for endpoint in (wall_a, wall_a + wall_edge):
-        offset = starts.unsqueeze(2) - endpoint
-        half_b = (offset * move).sum(-1)
-        c = (offset * offset).sum(-1) - radius * radius
+    speed2 = mx * mx + my * my
+    for px, py in ((ax, ay), (bx, by)):
+        ox, oy = sx - px, sy - py
+        half_b = ox * mx + oy * my
+        c = (ox * ox + oy * oy) - radius * radius
         disc = half_b * half_b - speed2 * c
         root = c / (torch.sqrt(disc.clamp_min(0.0)) - half_b).clamp_min(1e-30)  # = (−b − √disc)/a, stable
         t_cap = torch.where((c > 0) & (half_b < 0) & (disc >= 0) & (root <= 1), root, math.inf)
@@ -316,7 +342,7 @@ def _first_wall_contact(
 
 def swept_disc_segment_contact(
     starts: torch.Tensor, ends: torch.Tensor, radii: torch.Tensor, segments: torch.Tensor,
-    at_end: torch.Tensor | None = None,
+    at_end: torch.Tensor | None = None, dense: bool = False,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Continuous wall test: does a disc moving in a straight line touch a wall, and when first?
 
@@ -335,7 +361,9 @@ def swept_disc_segment_contact(
         is the contact point, on the agent's side of every wall; 1 where there is no contact.
 
     Only a moving disc whose end lies within radius + move length (+ :data:`SWEEP_SLACK`) of a
-    wall can touch one during the move; the exact test runs on those alone.
+    wall can touch one during the move; the exact test runs on those alone (gathered with
+    ``nonzero``), or, with ``dense=True``, on every disc with the others' results discarded: the same
+    numbers without a data-dependent shape, for a compiled step.
     """
     batch, n_agents = starts.shape[:2]
     contact = torch.zeros(batch, n_agents, dtype=torch.bool, device=starts.device)
@@ -349,6 +377,12 @@ def swept_disc_segment_contact(
     contact = (at_end < radius).any(-1)  # the end-of-step overlap, as disc_segment_overlap
     # a disc that does not move is tested by its end overlap alone
     near = (at_end < radius + reach.unsqueeze(-1) + SWEEP_SLACK).any(-1) & (reach > 0)
+    if dense:
+        touching, first = _first_wall_contact(starts, ends, radii, segments)
+        contact = contact | (near & touching)
+        first = torch.where(torch.isfinite(first), first, 1.0).clamp(0.0, 1.0)
+        fraction = torch.where(near, first, fraction)
+        return contact, torch.where(contact, fraction, torch.ones_like(fraction))
     env_index, agent = near.nonzero(as_tuple=True)
     if env_index.numel():
         touching, first = _first_wall_contact(starts[env_index, agent].unsqueeze(1), ends[env_index, agent].unsqueeze(1),
@@ -364,19 +398,22 @@ def _closest_approach(start_i, end_i, stop_i, start_j, end_j, stop_j) -> torch.T
     ``stop`` of the step, then stays. The relative position is linear between the knots
     ``0, min(stop), max(stop), 1``, so the minimum is a point-to-segment distance per piece."""
     early, late = torch.minimum(stop_i, stop_j), torch.maximum(stop_i, stop_j)
+    (six, siy), (eix, eiy), (sjx, sjy), (ejx, ejy) = (_xy(p) for p in (start_i, end_i, start_j, end_j))
 
-    def position(time, start, end, stop):
-        moved = start + (time / stop).unsqueeze(-1) * (end - start)
-        return torch.where((time >= stop).unsqueeze(-1), end, moved)  # stop = 0 reads ``end``
+    def position(time, sx, sy, ex, ey, stop):
+        at_end = time >= stop  # stop = 0 reads ``end``
+        fraction = time / stop
+        return torch.where(at_end, ex, sx + fraction * (ex - sx)), torch.where(at_end, ey, sy + fraction * (ey - sy))
 
-    knots = [start_i - start_j,
-             position(early, start_i, end_i, stop_i) - position(early, start_j, end_j, stop_j),
-             position(late, start_i, end_i, stop_i) - position(late, start_j, end_j, stop_j),
-             end_i - end_j]
-    origin = torch.zeros_like(knots[0])
-    closest = torch.linalg.vector_norm(knots[0], dim=-1)
-    for before, after in zip(knots[:-1], knots[1:]):
-        closest = torch.minimum(closest, _point_to_segment(origin, before, after - before))
+    def relative(time):
+        (xi, yi), (xj, yj) = position(time, six, siy, eix, eiy, stop_i), position(time, sjx, sjy, ejx, ejy, stop_j)
+        return xi - xj, yi - yj
+
+    knots = [(six - sjx, siy - sjy), relative(early), relative(late), (eix - ejx, eiy - ejy)]
+    closest = (knots[0][0] * knots[0][0] + knots[0][1] * knots[0][1]).sqrt()
+    zero = torch.zeros_like(closest)
+    for (bx, by), (ax, ay) in zip(knots[:-1], knots[1:]):
+        closest = torch.minimum(closest, _point_to_segment_xy(zero, zero, bx, by, ax - bx, ay - by))
     return closest
 
 
@@ -419,6 +456,7 @@ def swept_disc_contacts(
     present: torch.Tensor,
     stop_fraction: torch.Tensor | None = None,
     surface: torch.Tensor | None = None,
+    dense: bool = False,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Which pairs of discs touch during a step, and their surface distances at its end.
 
@@ -426,7 +464,8 @@ def swept_disc_contacts(
     :func:`pairwise_surface_distance` at ``ends`` when the caller has it (computed here otherwise).
     A pair can only touch during the
     step if its end distance is below the sum of the two move lengths (+ :data:`SWEEP_SLACK`);
-    the closest approach is computed for those pairs alone (pairs at rest keep the end test).
+    the closest approach is computed for those pairs alone (pairs at rest keep the end test), or, with
+    ``dense=True``, for every pair with the others' results discarded (no data-dependent shape).
 
     Returns:
         ``(contact [B, A, A] bool, surface [B, A, A] metres)``: ``contact`` is symmetric, false on
@@ -444,6 +483,11 @@ def swept_disc_contacts(
     upper = torch.ones(n, n, dtype=torch.bool, device=starts.device).triu(1)  # each pair once
     both = reach[:, :, None] + reach[:, None, :]
     close = (surface < both + SWEEP_SLACK) & (both > 0) & ~contact & upper  # +inf is never close
+    if dense:
+        centre = _closest_approach(starts[:, :, None], ends[:, :, None], stop_fraction[:, :, None],
+                                   starts[:, None], ends[:, None], stop_fraction[:, None])
+        contact = contact | (close & (centre - radii[:, :, None] - radii[:, None, :] < 0))
+        return contact | contact.transpose(1, 2), surface
     env_index, i, j = close.nonzero(as_tuple=True)
     if env_index.numel():
         centre = _closest_approach(starts[env_index, i], ends[env_index, i], stop_fraction[env_index, i],
