@@ -2,10 +2,10 @@
 
 :class:`~torchrl_crowd.envs.CrowdEnv` validates the actions, calls :func:`advance` and packs what it
 returns into TensorDicts. Keeping the step a function of tensors (no env object, no TensorDict)
-lets ``torch.compile`` fuse its ~600 small operations into a few loops for large batches
-(``CrowdEnv(compile_step=...)``); eager, it is the same code with the exact swept tests gathered on the
-few close agents and pairs, compiled it runs them densely (no data-dependent shape). Both give the
-same state, flags and reward (to float rounding).
+makes it testable on its own and lets ``torch.compile`` fuse it (``CrowdEnv(compile_step=...)``, opt-in:
+on the measured CPUs no faster, ``docs/benchmarks.md``). Eager, the exact swept tests are gathered on
+the few close agents and pairs; with ``StepConfig(dense=True)`` (the compiled step) they run on every
+agent and pair (no data-dependent shape, no host synchronisation on a GPU), bitwise the same eagerly.
 """
 from __future__ import annotations
 
