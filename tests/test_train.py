@@ -99,6 +99,19 @@ def test_resume_refuses_a_different_method(tmp_path):
         train(load_recipe(RECIPES / "smoke.yaml", TINY), tmp_path, echo=_quiet)
 
 
+def test_resume_compares_a_templated_stage1_checkpoint_by_the_path_it_names():
+    from torchrl_crowd.train import _check_resume_compatible
+
+    recipe = RECIPES / "proposed_6c_pace.yaml"
+    filled = load_recipe(recipe, ["lagrangian.stage1_checkpoint=runs/crowd/optimal_tp2-open_room-3h/checkpoints/last.pt"])
+    template = load_recipe(recipe)  # runs/crowd/optimal_tp2-{env.scenario}-{env.n_humans}h/...
+    assert "{env.scenario}" in template.lagrangian.stage1_checkpoint
+    _check_resume_compatible(filled, template)
+    _check_resume_compatible(template, filled)
+    with pytest.raises(RecipeError, match=r"lagrangian.stage1_checkpoint: .*optimal_tp2-open_room-3h.* -> .*circle_cross"):
+        _check_resume_compatible(filled, load_recipe(recipe, ["env.scenario=circle_cross"]))
+
+
 def test_stage_one_critic_provides_v_star(tmp_path, capsys):
     stage1 = tmp_path / "optimal"
     train(load_recipe(RECIPES / "optimal.yaml", TINY + ["env.scenario=open_room", "env.n_humans=2", "run.max_iterations=1"]),

@@ -51,6 +51,7 @@ __all__ = [
     "load_recipe_dict",
     "parse_overrides",
     "resolve_stage1_checkpoint",
+    "fill_placeholders",
     "schema_keys",
 ]
 
@@ -599,8 +600,8 @@ def _check_consistency(resolved: dict[str, Any]) -> None:
             "sequences). Fix: lower optim.num_minibatches or raise env.num_envs."
         )
     # Fail now, not hours later, on a placeholder that names no key.
-    _fill_placeholders(resolved["run"]["out_dir"], resolved, "run.out_dir")
-    _fill_placeholders(resolved["lagrangian"]["stage1_checkpoint"], resolved, "lagrangian.stage1_checkpoint")
+    fill_placeholders(resolved["run"]["out_dir"], resolved, "run.out_dir")
+    fill_placeholders(resolved["lagrangian"]["stage1_checkpoint"], resolved, "lagrangian.stage1_checkpoint")
 
 
 def _check_collector(resolved: Mapping[str, Any]) -> None:
@@ -661,7 +662,7 @@ def _flat(resolved: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 _PLACEHOLDER = re.compile(r"\{([^{}]*)\}")
 
 
-def _fill_placeholders(template: str, resolved: Mapping[str, Any], path: str) -> str:
+def fill_placeholders(template: str, resolved: Mapping[str, Any], path: str) -> str:
     """Replace every ``{section.key}`` of ``template`` by the recipe's value at that key path."""
     flat = _flat(resolved)
 
@@ -719,7 +720,7 @@ class Recipe:
     @property
     def out_dir(self) -> Path:
         """``run.out_dir`` with its ``{section.key}`` placeholders filled."""
-        return Path(_fill_placeholders(self._data["run"]["out_dir"], self._data, "run.out_dir"))
+        return Path(fill_placeholders(self._data["run"]["out_dir"], self._data, "run.out_dir"))
 
     def __repr__(self) -> str:
         return f"Recipe({self.source!r}, name={self._data.get('run', {}).get('name')!r})"
@@ -951,7 +952,7 @@ def resolve_stage1_checkpoint(recipe: Recipe) -> Path | None:
     lag = recipe.lagrangian
     if lag.mode != "pi" or lag.v_star is not None:
         return None
-    path = Path(_fill_placeholders(lag.stage1_checkpoint, recipe._data, "lagrangian.stage1_checkpoint"))
+    path = Path(fill_placeholders(lag.stage1_checkpoint, recipe._data, "lagrangian.stage1_checkpoint"))
     if not path.is_file():
         env = recipe.env
         raise RecipeError(

@@ -49,6 +49,7 @@ from torchrl_crowd.objectives import DiscriminatorLoss, HAPPOLoss
 from torchrl_crowd.recipes import (
     Recipe,
     RecipeError,
+    fill_placeholders,
     build_env,
     build_networks,
     load_recipe_dict,
@@ -1039,8 +1040,17 @@ def _make_collector(recipe: Recipe, env, policy):
                      device=recipe.run.device)
 
 
+#: recipe keys that may hold ``{section.key}`` placeholders: compared on resume after filling them in, so a
+#: template and the path it names are the same setting
+_TEMPLATE_KEYS = ("lagrangian.stage1_checkpoint",)
+
+
 def _check_resume_compatible(saved: Recipe, given: Recipe) -> None:
     saved_flat, given_flat = _flatten(saved.to_dict()), _flatten(given.to_dict())
+    for flat, recipe in ((saved_flat, saved), (given_flat, given)):
+        for key in _TEMPLATE_KEYS:
+            if isinstance(flat.get(key), str):
+                flat[key] = fill_placeholders(flat[key], recipe.to_dict(), key)
     changed = [k for k in saved_flat if saved_flat[k] != given_flat.get(k)
                and not any(k == p or (p.endswith(".") and k.startswith(p)) for p in RESUMABLE_CHANGES)]
     if changed:
