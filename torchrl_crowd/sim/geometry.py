@@ -221,7 +221,7 @@ SWEEP_SLACK = 1e-3
 
 # The swept tests below work per coordinate, on (x, y) pairs of tensors over the leading dims, rather
 # than on [..., 2] tensors: no op runs over a trailing dim of 2, so both eager torch and a compiled step
-# vectorise over the agents and walls (4-10x faster compiled, docs/benchmarks.md).
+# vectorise over the agents and walls (the compiled dense tests 1.6-2.4x faster, docs/benchmarks.md).
 def _xy(points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """``[..., 2]`` → ``(x [...], y [...])``."""
     return points[..., 0], points[..., 1]
@@ -257,7 +257,8 @@ def linear_closest_approach(relative_start: torch.Tensor, relative_end: torch.Te
 
 def _segment_segment_distance_xy(sx, sy, ex, ey, ax, ay, bx, by, at_end=None) -> torch.Tensor:
     """:func:`segment_segment_distance` of the moves ``(sx, sy) → (ex, ey)`` to the walls ``(ax, ay) → (bx, by)``,
-    per coordinate (broadcast); ``at_end``, the distance of the move's end to the wall, when known."""
+    per coordinate (broadcast); ``at_end``: the distance of the move's end to the wall as
+    :func:`point_segment_distance` gives it (computed here per coordinate when not given)."""
     wx, wy = bx - ax, by - ay
     if at_end is None:
         at_end = _point_to_segment_xy(ex, ey, ax, ay, wx, wy)
@@ -296,7 +297,8 @@ def segment_segment_distance(starts: torch.Tensor, ends: torch.Tensor, segments:
     """
     column = lambda t: t.unsqueeze(-1)  # noqa: E731  [B, A] -> [B, A, 1]
     return _segment_segment_distance_xy(column(starts[..., 0]), column(starts[..., 1]), column(ends[..., 0]),
-                                        column(ends[..., 1]), *_walls_xy(segments))
+                                        column(ends[..., 1]), *_walls_xy(segments),
+                                        at_end=point_segment_distance(ends, segments))
 
 
 def _first_wall_contact(
@@ -308,7 +310,8 @@ def _first_wall_contact(
     radius = radii.unsqueeze(-1)  # [B, A, 1]
     sx, sy, ex, ey = (t.unsqueeze(-1) for t in (starts[..., 0], starts[..., 1], ends[..., 0], ends[..., 1]))
     ax, ay, bx, by = _walls_xy(segments)  # [B, 1, W]
-    touching = _segment_segment_distance_xy(sx, sy, ex, ey, ax, ay, bx, by) < radius  # [B, A, W]
+    at_end = point_segment_distance(ends, segments)  # as the end-of-step overlap test computes it
+    touching = _segment_segment_distance_xy(sx, sy, ex, ey, ax, ay, bx, by, at_end=at_end) < radius  # [B, A, W]
     mx, my = ex - sx, ey - sy  # the move
     wx, wy = bx - ax, by - ay  # the wall's edge
     length = (wx * wx + wy * wy).sqrt()
