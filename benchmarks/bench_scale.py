@@ -6,6 +6,8 @@ Trains the same recipe, one configuration after the other in one run on the same
 * ``collector.kind=multi_sync`` with 1 and 2 worker processes (TorchRL's ``MultiSyncCollector``),
 * ``collector.kind=ray`` with 1 and 2 Ray actors on a local cluster (TorchRL's ``RayCollector``; skipped
   with a note when Ray is not installed),
+* with ``--overlap``, also each worker configuration with ``collector.overlap=true`` (the workers collect the
+  next batch during the update; its collection column is then the learner's wait for the batch),
 
 and reads the per-iteration timings the training loop writes to ``metrics.csv``
 (``collect_agent_steps_per_s``, ``update_agent_steps_per_s``, ``agent_steps_per_s``). The first
@@ -23,6 +25,7 @@ alike. Run it as a script, never import it (torchrl installs a top-level package
     python benchmarks/bench_scale.py                                   # dmca_sfm_c, 1 and 2 workers
     python benchmarks/bench_scale.py --recipe recipes/crowd/proposed_3c.yaml env.n_humans=10 lagrangian.v_star=5
     python benchmarks/bench_scale.py --workers 1 2 4 --kinds multi_sync ray --out runs/bench/scale
+    python benchmarks/bench_scale.py --recipe recipes/crowd/proposed_3c.yaml --kinds rollout multi_sync --workers 1 --overlap
 """
 from __future__ import annotations
 
@@ -38,16 +41,17 @@ COLUMNS = ("collect_agent_steps_per_s", "update_agent_steps_per_s", "agent_steps
 
 
 def run_config(recipe_path: str, overrides: list[str], kind: str, workers: int, iterations: int, warmup: int,
-               out: Path) -> list[dict]:
+               out: Path, overlap: bool = False) -> list[dict]:
     """Train ``warmup + iterations`` iterations of one configuration; its timed ``metrics.csv`` rows."""
     from torchrl_crowd.recipes import load_recipe
     from torchrl_crowd.train import train
 
-    settings = [f"collector.kind={kind}", f"collector.num_workers={workers}", "run.target_success=null",
+    settings = [f"collector.kind={kind}", f"collector.num_workers={workers}", f"collector.overlap={overlap}",
+                "run.target_success=null",
                 f"run.max_iterations={warmup + iterations}", "logging.progress_bar=false",
                 "checkpoint.best_min_success=null", f"checkpoint.every={warmup + iterations}"]
     recipe = load_recipe(recipe_path, [*overrides, *settings])
-    run_dir = Path(tempfile.mkdtemp(prefix=f"{kind}-{workers}-", dir=out))
+    run_dir = Path(tempfile.mkdtemp(prefix=f"{kind}{'-overlap' if overlap else ''}-{workers}-", dir=out))
     train(recipe, run_dir, echo=lambda *_: None)
     with open(run_dir / "metrics.csv", newline="") as handle:
         return list(csv.DictReader(handle))[warmup:]
@@ -70,6 +74,8 @@ def main() -> None:
     parser.add_argument("--kinds", nargs="+", default=list(KINDS), choices=KINDS)
     parser.add_argument("--iterations", type=int, default=4, help="timed iterations per configuration")
     parser.add_argument("--warmup", type=int, default=1, help="iterations dropped before timing")
+    parser.add_argument("--overlap", action="store_true",
+                        help="also run every multi_sync / ray configuration with collector.overlap=true")
     parser.add_argument("--rounds", type=int, default=1,
                         help="times every configuration is run, in turn (round-robin evens out a drifting machine load)")
     parser.add_argument("--out", default=None, help="folder of the runs and scale.json (default: a temporary one)")
@@ -78,22 +84,26 @@ def main() -> None:
 
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="bench_scale_"))
     out.mkdir(parents=True, exist_ok=True)
-    configs = [("rollout", 1)] if "rollout" in args.kinds else []
-    configs += [(kind, w) for kind in ("multi_sync", "ray") if kind in args.kinds for w in args.workers]
+    configs = [("rollout", 1, False)] if "rollout" in args.kinds else []
+    overlaps = (False, True) if args.overlap else (False,)
+    configs += [(kind, w, o) for kind in ("multi_sync", "ray") if kind in args.kinds for w in args.workers
+                for o in overlaps]
     notes = []
     if "ray" in args.kinds and not ray_available():
         notes.append("ray: not installed (pip install 'torchrl_crowd[distributed]'), skipped")
-        configs = [(kind, w) for kind, w in configs if kind != "ray"]
-    timed: dict[tuple[str, int], list[dict]] = {config: [] for config in configs}
+        configs = [config for config in configs if config[0] != "ray"]
+    timed: dict[tuple[str, int, bool], list[dict]] = {config: [] for config in configs}
     for round_index in range(args.rounds):
-        for kind, workers in configs:
-            rows = run_config(args.recipe, args.overrides, kind, workers, args.iterations, args.warmup, out)
-            timed[(kind, workers)] += rows
-            now = summarize(kind, workers, rows)
-            print(f"round {round_index + 1} {kind:<10} workers {workers}: collect "
+        for kind, workers, overlap in configs:
+            rows = run_config(args.recipe, args.overrides, kind, workers, args.iterations, args.warmup, out, overlap)
+            timed[(kind, workers, overlap)] += rows
+            label = kind + ("+overlap" if overlap else "")
+            now = summarize(label, workers, rows)
+            print(f"round {round_index + 1} {label:<18} workers {workers}: collect "
                   f"{now['collect_agent_steps_per_s']:9.0f}  update {now['update_agent_steps_per_s']:9.0f}  "
                   f"iteration {now['agent_steps_per_s']:9.0f} agent-transitions/s", flush=True)
-    results = [summarize(kind, workers, rows) for (kind, workers), rows in timed.items()]
+    results = [summarize(kind + ("+overlap" if overlap else ""), workers, rows)
+               for (kind, workers, overlap), rows in timed.items()]
     base = next((r for r in results if r["kind"] == "rollout"), results[0] if results else None)
     print(f"\nrecipe {args.recipe} {' '.join(args.overrides)}; medians of {args.rounds} x {args.iterations} "
           f"iterations after {args.warmup} warm-up each; x: relative to {base['kind']} with {base['workers']} "

@@ -131,6 +131,44 @@ def test_weights_reach_the_workers(multi_sync):
     assert loc_after.flatten(0, -2).std(0).min() > 0  # restored weights reach them as well
 
 
+def test_overlap_collects_the_next_batch_with_the_weights_before_the_update(multi_sync):
+    """``collector.overlap``: batch k + 1 is collected during the learner's update and acts with the weights from
+    before it; a change of the learner's weights reaches the batch after that, never the one in flight."""
+    recipe = _recipe("collector.kind=multi_sync", f"collector.num_workers={WORKERS}", "collector.overlap=true")
+    learner = _learner(recipe)  # the same seed: the same initial weights as the fixture's learner
+    actor = learner.networks.actor
+    collection = make_worker_collection(recipe, learner.networks.policy)
+    try:
+        first = next(collection)  # batch 0; batch 1 is now being collected with the initial weights
+        assert not any(param.is_shared() for param in actor.parameters())  # the workers step a copy
+        with torch.no_grad():
+            for param in actor.parameters():
+                param.zero_()  # stands for the update on batch 0
+        second = next(collection)  # started before the change: the initial weights
+        third = next(collection)  # started after it: the zeroed weights
+        pids = collection.worker_pids()
+    finally:
+        collection.shutdown()
+    expected = multi_sync["batches"]  # the synchronous collection of the same seed and weights
+    for batch, reference in ((first, expected[0]), (second, expected[1])):
+        assert set(batch.keys(True, True)) == set(reference.keys(True, True))
+        for key in reference.keys(True, True):  # the first batch also survived the two collections after it
+            assert torch.equal(batch.get(key), reference.get(key)), key
+    loc = third.get(("humans", "loc"))
+    assert torch.allclose(loc, loc[:1, :1, :1].expand_as(loc)), "the zeroed weights did not reach the next batch"
+    assert len(pids) == WORKERS and _wait_gone(pids) == []
+
+
+def test_training_with_overlapped_collection(tmp_path):
+    out = tmp_path / "run"
+    recipe = _recipe("collector.kind=multi_sync", "collector.num_workers=1", "collector.overlap=true",
+                     "run.max_iterations=3")
+    summary = train(recipe, out, echo=lambda *_: None)
+    assert summary["iterations"] == 3 and summary["frames"] == 3 * 4 * T
+    rows = (out / "metrics.csv").read_text().splitlines()
+    assert len(rows) == 1 + 3
+
+
 def test_shutdown_leaves_no_worker_processes(multi_sync):
     collection = multi_sync["collection"]
     pids = collection.worker_pids()
@@ -151,6 +189,8 @@ def test_recipe_errors_name_the_key():
         _recipe("collector.num_workers=2")
     with pytest.raises(RecipeError, match="collector.kind"):
         _recipe("collector.kind=processes")
+    with pytest.raises(RecipeError, match=r"collector.overlap: .* collector.kind='rollout' collects in the learner"):
+        _recipe("collector.overlap=true")
 
 
 def test_training_with_workers_resumes_with_another_worker_count(tmp_path):

@@ -15,11 +15,19 @@ from the recipe with :class:`WorkerEnv`, steps it with its own copy of the polic
 TensorDict, recurrent state (``rnn_hidden``) included, from one batch to the next. Before every batch the learner's
 current weights are sent to every worker. The batches of the workers are concatenated along the env dimension in
 worker order, so the learner sees ``[num_envs, rollout_steps]`` exactly as with the in-process loop.
+
+``collector.overlap=true`` lets the workers collect batch ``k + 1`` while the learner updates on batch ``k``. The
+workers then act with the weights the learner had before that update (a policy lag of one iteration; the update's
+importance ratios are taken against the stored behaviour log-probabilities, so PPO's clip bounds the lag's effect).
+The workers step a copy of the policy that only :class:`WorkerCollection` writes to, between two batches, so an
+update in progress never reaches an env step.
 """
 from __future__ import annotations
 
+import copy
 import importlib.util
 import sys
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
 import torch
@@ -100,31 +108,55 @@ class WorkerEnv:
 class WorkerCollection:
     """An iterator of ``[num_envs, rollout_steps]`` batches collected by a TorchRL multi-process collector.
 
-    Each ``next()`` first sends the current weights of ``policy`` (the learner's module) to every worker,
-    then waits for one batch per worker and concatenates them along the env dimension. The collector's own
-    bookkeeping (``("collector", ...)``: trajectory ids) is dropped so the batch has the keys of the
-    in-process loop.
+    Each ``next()`` sends the current weights of ``policy`` (the learner's module) to every worker, waits for one
+    batch per worker and concatenates them along the env dimension. The collector's own bookkeeping
+    (``("collector", ...)``: trajectory ids) is dropped so the batch has the keys of the in-process loop.
+
+    With ``overlap=True`` the batch ``next()`` returns was collected while the learner was busy with the previous
+    one, and ``next()`` starts the following batch (weights sent first) before it returns: a background thread waits
+    for the workers while the caller updates. The collector must then step its own copy of the policy (``policy``
+    is only read, between batches), and the returned batch is a copy that the next collection cannot overwrite.
 
     Args:
         collector: a ``MultiSyncCollector`` (``cat_results=0``) or a ``RayCollector`` (``sync=True``).
         policy: the learner's policy module whose weights the workers follow.
         num_envs: total envs ``B``; rollout_steps: ``T``.
+        overlap: collect the next batch while the caller works on this one.
     """
 
-    def __init__(self, collector, policy: torch.nn.Module, num_envs: int, rollout_steps: int) -> None:
+    def __init__(self, collector, policy: torch.nn.Module, num_envs: int, rollout_steps: int,
+                 overlap: bool = False) -> None:
         self.collector, self.policy = collector, policy
         self.num_envs, self.rollout_steps = num_envs, rollout_steps
+        self.overlap = overlap
         self._iterator = iter(collector)
+        self._prefetch = ThreadPoolExecutor(max_workers=1, thread_name_prefix="collect") if overlap else None
+        self._pending: Future | None = None
         self.closed = False
 
     def __iter__(self) -> "WorkerCollection":
         return self
 
-    def __next__(self) -> TensorDictBase:
-        self.collector.update_policy_weights_(self.policy)
+    def _collect(self) -> TensorDictBase:
+        """One batch from the workers with the weights sent last; ``[num_envs, rollout_steps]``."""
         batch = next(self._iterator)
         batch = batch.reshape(self.num_envs, self.rollout_steps)  # Ray stacks [W, B/W, T]; multi_sync gives [B, T]
         return batch.exclude("collector")
+
+    def _start(self) -> None:
+        """Send the learner's weights (the workers are idle now) and start the next batch in the background."""
+        self.collector.update_policy_weights_(self.policy)
+        self._pending = self._prefetch.submit(lambda: self._collect().clone())  # buffers are reused by the next batch
+
+    def __next__(self) -> TensorDictBase:
+        if not self.overlap:
+            self.collector.update_policy_weights_(self.policy)
+            return self._collect()
+        if self._pending is None:
+            self._start()
+        batch = self._pending.result()
+        self._start()
+        return batch
 
     def worker_pids(self) -> list[int]:
         """Process ids of the workers (for a multi-process collector; Ray: the actors' processes)."""
@@ -138,9 +170,19 @@ class WorkerCollection:
         return ray.get([actor.__ray_call__.remote(lambda _: os.getpid()) for actor in self.collector.remote_collectors])
 
     def shutdown(self) -> None:
-        """Stop the workers (a local Ray cluster the collector started is shut down as well)."""
-        if not self.closed:
-            self.closed = True
+        """Stop the workers (a local Ray cluster the collector started is shut down as well).
+
+        With ``overlap`` the batch in flight is waited for and dropped first (its episodes are not counted).
+        """
+        if self.closed:
+            return
+        self.closed = True
+        try:
+            if self._pending is not None:
+                self._pending.exception()  # wait for the workers to finish the batch; a failure there ends here too
+        finally:
+            if self._prefetch is not None:
+                self._prefetch.shutdown(wait=True)
             self.collector.shutdown()
 
 
@@ -163,6 +205,8 @@ def make_worker_collection(recipe: Recipe, policy: torch.nn.Module, start_iterat
     num_envs, steps = recipe.env.num_envs, cfg.rollout_steps
     resolved = recipe.to_dict()
     factories = [WorkerEnv(resolved, w, workers, start_iteration) for w in range(workers)]
+    # without overlap the workers may read the learner's own (shared-memory) weights: they are idle during updates
+    behaviour = copy.deepcopy(policy) if cfg.overlap else policy
     device = recipe.run.device
     common = dict(frames_per_batch=num_envs * steps, split_trajs=False,
                   exploration_type=ExplorationType.RANDOM, device=device)
@@ -170,7 +214,7 @@ def make_worker_collection(recipe: Recipe, policy: torch.nn.Module, start_iterat
         from torchrl.collectors import MultiSyncCollector
 
         collector = MultiSyncCollector(
-            factories, policy, total_frames=-1, cat_results=0, use_buffers=True, num_threads=torch.get_num_threads(),
+            factories, behaviour, total_frames=-1, cat_results=0, use_buffers=True, num_threads=torch.get_num_threads(),
             num_sub_threads=cfg.worker_threads, auto_register_policy_transforms=False, init_fn=ignore_sigint, **common)
     else:
         from torchrl.collectors import Collector
@@ -182,8 +226,8 @@ def make_worker_collection(recipe: Recipe, policy: torch.nn.Module, start_iterat
             init["num_cpus"] = max(1, int(round(workers * ray_cfg["num_cpus_per_worker"])))
         remote = {"num_cpus": ray_cfg["num_cpus_per_worker"], "num_gpus": ray_cfg["num_gpus_per_worker"]}
         collector = RayCollector(
-            factories, policy, num_collectors=workers, sync=True, collector_class=Collector,
+            factories, behaviour, num_collectors=workers, sync=True, collector_class=Collector,
             total_frames=sys.maxsize,  # RayCollector reads -1 as "nothing to collect"; the train loop decides when to stop
             collector_kwargs={"auto_register_policy_transforms": False}, ray_init_config=init,
             remote_configs=remote, **common)
-    return WorkerCollection(collector, policy, num_envs, steps)
+    return WorkerCollection(collector, policy, num_envs, steps, overlap=cfg.overlap)

@@ -277,6 +277,10 @@ SCHEMA: dict[str, Any] = {
             "envs", minimum=1,
         ),
         "worker_threads": Field("int", 1, "torch intra-op threads of each multi_sync worker", minimum=1),
+        "overlap": Field(
+            "bool", False, "multi_sync / ray: the workers collect the next batch while the learner updates on this "
+            "one, acting with the weights from before the update (a one-iteration policy lag; docs/scaling.md)",
+        ),
         "ray": {
             "address": Field("str", "", "Ray cluster to join (e.g. 'auto' or 'ray://host:10001'); empty: start a "
                              "local cluster for this run"),
@@ -616,6 +620,11 @@ def _check_collector(resolved: Mapping[str, Any]) -> None:
                 f"collector.num_workers: {workers} workers need a multi-process collector, but collector.kind="
                 f"{cfg['kind']!r} collects in this process. Fix: set collector.kind=multi_sync (or ray), or "
                 f"collector.num_workers=1.")
+        if cfg["overlap"]:
+            raise RecipeError(
+                f"collector.overlap: collection can only overlap the update when worker processes collect, but "
+                f"collector.kind={cfg['kind']!r} collects in the learner's process. Fix: set collector.kind=multi_sync "
+                f"(or ray), or collector.overlap=false.")
         return
     if num_envs % workers:
         raise RecipeError(
