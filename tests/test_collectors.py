@@ -237,6 +237,29 @@ def test_ray_collection_equals_multi_sync(multi_sync):
     assert os.getpid() not in pids
 
 
+@pytest.mark.skipif(not ray_available(), reason="collector.kind=ray needs Ray: pip install 'torchrl_crowd[distributed]'")
+def test_ray_overlap_keeps_the_batch_in_flight_on_the_old_weights(multi_sync):
+    recipe = _recipe("collector.kind=ray", f"collector.num_workers={WORKERS}", "collector.ray.num_cpus_per_worker=0.5",
+                     "collector.overlap=true")
+    learner = _learner(recipe)
+    collection = make_worker_collection(recipe, learner.networks.policy)
+    try:
+        first = next(collection)
+        with torch.no_grad():
+            for param in learner.networks.actor.parameters():
+                param.zero_()
+        second, third = next(collection), next(collection)
+        pids = collection.worker_pids()
+    finally:
+        collection.shutdown()
+    for batch, reference in zip((first, second), multi_sync["batches"]):
+        for key in reference.keys(True, True):
+            assert torch.equal(batch.get(key), reference.get(key)), key
+    loc = third.get(("humans", "loc"))
+    assert torch.allclose(loc, loc[:1, :1, :1].expand_as(loc))
+    assert _wait_gone(pids) == []
+
+
 def test_table2_split_over_workers_equals_the_single_process_run():
     """Table II's (robot, seed, scenario) evaluations in two spawned processes: the same summaries, in order."""
     import json
