@@ -51,10 +51,15 @@ def run_config(recipe_path: str, overrides: list[str], kind: str, workers: int, 
                 f"run.max_iterations={warmup + iterations}", "logging.progress_bar=false",
                 "checkpoint.best_min_success=null", f"checkpoint.every={warmup + iterations}"]
     recipe = load_recipe(recipe_path, [*overrides, *settings])
-    run_dir = Path(tempfile.mkdtemp(prefix=f"{kind}{'-overlap' if overlap else ''}-{workers}-", dir=out))
+    run_dir = Path(tempfile.mkdtemp(prefix=f"{label(kind, overlap)}-{workers}-", dir=out))
     train(recipe, run_dir, echo=lambda *_: None)
     with open(run_dir / "metrics.csv", newline="") as handle:
         return list(csv.DictReader(handle))[warmup:]
+
+
+def label(kind: str, overlap: bool) -> str:
+    """The configuration's name in the tables: the collector kind, ``+overlap`` with ``collector.overlap``."""
+    return kind + ("+overlap" if overlap else "")
 
 
 def summarize(kind: str, workers: int, rows: list[dict]) -> dict:
@@ -97,13 +102,11 @@ def main() -> None:
         for kind, workers, overlap in configs:
             rows = run_config(args.recipe, args.overrides, kind, workers, args.iterations, args.warmup, out, overlap)
             timed[(kind, workers, overlap)] += rows
-            label = kind + ("+overlap" if overlap else "")
-            now = summarize(label, workers, rows)
-            print(f"round {round_index + 1} {label:<18} workers {workers}: collect "
+            now = summarize(label(kind, overlap), workers, rows)
+            print(f"round {round_index + 1} {now['kind']:<18} workers {workers}: collect "
                   f"{now['collect_agent_steps_per_s']:9.0f}  update {now['update_agent_steps_per_s']:9.0f}  "
                   f"iteration {now['agent_steps_per_s']:9.0f} agent-transitions/s", flush=True)
-    results = [summarize(kind + ("+overlap" if overlap else ""), workers, rows)
-               for (kind, workers, overlap), rows in timed.items()]
+    results = [summarize(label(kind, overlap), workers, rows) for (kind, workers, overlap), rows in timed.items()]
     base = next((r for r in results if r["kind"] == "rollout"), results[0] if results else None)
     print(f"\nrecipe {args.recipe} {' '.join(args.overrides)}; medians of {args.rounds} x {args.iterations} "
           f"iterations after {args.warmup} warm-up each; x: relative to {base['kind']} with {base['workers']} "
