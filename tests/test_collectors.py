@@ -131,10 +131,16 @@ def test_weights_reach_the_workers(multi_sync):
     assert loc_after.flatten(0, -2).std(0).min() > 0  # restored weights reach them as well
 
 
-def test_overlap_collects_the_next_batch_with_the_weights_before_the_update(multi_sync):
+NEEDS_RAY = pytest.mark.skipif(not ray_available(),
+                               reason="collector.kind=ray needs Ray: pip install 'torchrl_crowd[distributed]'")
+
+
+@pytest.mark.parametrize("kind", ["multi_sync", pytest.param("ray", marks=NEEDS_RAY)])
+def test_overlap_collects_the_next_batch_with_the_weights_before_the_update(multi_sync, kind):
     """``collector.overlap``: batch k + 1 is collected during the learner's update and acts with the weights from
     before it; a change of the learner's weights reaches the batch after that, never the one in flight."""
-    recipe = _recipe("collector.kind=multi_sync", f"collector.num_workers={WORKERS}", "collector.overlap=true")
+    extra = ["collector.ray.num_cpus_per_worker=0.5"] if kind == "ray" else []
+    recipe = _recipe(f"collector.kind={kind}", f"collector.num_workers={WORKERS}", "collector.overlap=true", *extra)
     learner = _learner(recipe)  # the same seed: the same initial weights as the fixture's learner
     actor = learner.networks.actor
     collection = make_worker_collection(recipe, learner.networks.policy)
@@ -210,7 +216,7 @@ def test_training_with_workers_resumes_with_another_worker_count(tmp_path):
         train(_recipe("run.max_iterations=3"), out, resume=True, echo=lambda *_: None)
 
 
-@pytest.mark.skipif(not ray_available(), reason="collector.kind=ray needs Ray: pip install 'torchrl_crowd[distributed]'")
+@NEEDS_RAY
 def test_ray_collection_equals_multi_sync(multi_sync):
     import ray
 
@@ -235,29 +241,6 @@ def test_ray_collection_equals_multi_sync(multi_sync):
     assert not ray.is_initialized()  # the local cluster this run started is gone
     assert len(pids) == WORKERS and _wait_gone(pids) == []
     assert os.getpid() not in pids
-
-
-@pytest.mark.skipif(not ray_available(), reason="collector.kind=ray needs Ray: pip install 'torchrl_crowd[distributed]'")
-def test_ray_overlap_keeps_the_batch_in_flight_on_the_old_weights(multi_sync):
-    recipe = _recipe("collector.kind=ray", f"collector.num_workers={WORKERS}", "collector.ray.num_cpus_per_worker=0.5",
-                     "collector.overlap=true")
-    learner = _learner(recipe)
-    collection = make_worker_collection(recipe, learner.networks.policy)
-    try:
-        first = next(collection)
-        with torch.no_grad():
-            for param in learner.networks.actor.parameters():
-                param.zero_()
-        second, third = next(collection), next(collection)
-        pids = collection.worker_pids()
-    finally:
-        collection.shutdown()
-    for batch, reference in zip((first, second), multi_sync["batches"]):
-        for key in reference.keys(True, True):
-            assert torch.equal(batch.get(key), reference.get(key)), key
-    loc = third.get(("humans", "loc"))
-    assert torch.allclose(loc, loc[:1, :1, :1].expand_as(loc))
-    assert _wait_gone(pids) == []
 
 
 def test_table2_split_over_workers_equals_the_single_process_run():
