@@ -6,12 +6,16 @@ seeds itself: equal, so keys, shapes and episode statistics are the in-process o
 """
 from __future__ import annotations
 
+import csv
+import math
 import os
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
+from tensordict import TensorDictBase
 
 from torchrl_crowd.collectors import WorkerEnv, make_worker_collection, ray_available, worker_seed
 from torchrl_crowd.hooks import Checkpointer
@@ -165,14 +169,22 @@ def test_overlap_collects_the_next_batch_with_the_weights_before_the_update(mult
     assert len(pids) == WORKERS and _wait_gone(pids) == []
 
 
-def test_training_with_overlapped_collection(tmp_path):
+@pytest.mark.parametrize("anchor", ["behaviour", "auto"])  # auto: proximal, since the batches lag one update
+@pytest.mark.parametrize("algorithm", ["happo", "ippo"])
+def test_training_with_overlapped_collection(tmp_path, anchor, algorithm):
     out = tmp_path / "run"
     recipe = _recipe("collector.kind=multi_sync", "collector.num_workers=1", "collector.overlap=true",
-                     "run.max_iterations=3")
+                     "run.max_iterations=3", f"loss.clip_anchor={anchor}", f"loss.algorithm={algorithm}")
     summary = train(recipe, out, echo=lambda *_: None)
     assert summary["iterations"] == 3 and summary["frames"] == 3 * 4 * T
-    rows = (out / "metrics.csv").read_text().splitlines()
-    assert len(rows) == 1 + 3
+    with open(out / "metrics.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    assert len(rows) == 3
+    if anchor == "auto":  # batches 1 and 2 came from the policy before the previous update
+        weights = [float(row["behaviour_weight_mean"]) for row in rows]
+        assert all(math.isfinite(w) and w > 0 for w in weights) and any(w != 1.0 for w in weights[1:])
+    else:
+        assert "behaviour_weight_mean" not in rows[0]
 
 
 def test_shutdown_leaves_no_worker_processes(multi_sync):
@@ -238,6 +250,9 @@ def test_ray_collection_equals_multi_sync(multi_sync):
     assert set(batch.keys(True, True)) == set(expected.keys(True, True))
     for key in expected.keys(True, True):
         assert torch.equal(batch.get(key), expected.get(key)), key
+    for key, value in expected.items(include_nested=True):  # the groups keep their [B, T, n]
+        if isinstance(value, TensorDictBase):
+            assert batch.get(key).batch_size == value.batch_size, key
     assert not ray.is_initialized()  # the local cluster this run started is gone
     assert len(pids) == WORKERS and _wait_gone(pids) == []
     assert os.getpid() not in pids
@@ -292,3 +307,26 @@ def test_table1_split_over_workers_equals_the_single_process_run(tmp_path):
     assert tables[2] == tables[1]
     with pytest.raises(ValueError, match="replay.workers must be an int >= 1"):
         run_eval(recipe, ["replay.workers=0"], out=tmp_path / "w0")
+
+
+def test_array_shares_round_trip_and_refuse_mismatched_workers():
+    """A Ray actor's batch crosses as NumPy arrays; the learner's concatenation restores it exactly."""
+    from tensordict import TensorDict
+
+    from torchrl_crowd.collectors import arrays_into, batch_to_arrays
+
+    humans = TensorDict({"scan": torch.randn(6, 3, 2, 8), "step": torch.arange(36).reshape(6, 3, 2, 1)},
+                        batch_size=[6, 3, 2])  # a group: its own batch dims [B, T, n]
+    full = TensorDict({"done": torch.rand(6, 3, 1) > 0.5, "humans": humans}, batch_size=[6, 3])
+    shares = [batch_to_arrays(full[:2]), batch_to_arrays(full[2:])]
+    assert all(isinstance(a, np.ndarray) for *_, arrays in shares for a in arrays.values())
+    back = arrays_into(shares)
+    assert back.batch_size == full.batch_size and back.get("humans").batch_size == humans.batch_size
+    assert set(back.keys(True, True)) == set(full.keys(True, True))
+    for key in full.keys(True, True):
+        assert back.get(key).dtype == full.get(key).dtype and torch.equal(back.get(key), full.get(key)), key
+    back.get(("humans", "scan")).zero_()  # the batch owns its memory
+    assert full.get(("humans", "scan")).abs().sum() > 0
+    short = batch_to_arrays(full[2:].exclude(("humans", "step")))
+    with pytest.raises(ValueError, match="worker 1 returned .* the workers' envs must be built alike"):
+        arrays_into([shares[0], short])

@@ -401,3 +401,67 @@ def test_separate_actors_with_a_shared_recurrent_encoder():
     assert math.isfinite(stats["loss_objective"]) and stats["factor_min"] > 0
     for actor, old in zip(actors, before):  # each agent's own actor was trained
         assert any(not torch.equal(a, b) for a, b in zip(old, params_of(actor)))
+
+
+# ---------------------------------------------------------------- the clip anchor (decoupled PPO)
+def _updated(anchor, batch, seed=0, **kwargs):
+    actor = make_actor(seed=seed)
+    critic = CentralCritic(feature_dim=F_DIM, n_agents=3, hidden=(8,))
+    loss = HAPPOLoss(actor, critic, clip_anchor=anchor, **kwargs)
+    batch = batch.clone()
+    loss.compute_advantages(batch, 1.0)
+    opt_a = torch.optim.SGD(loss.actor_parameters(), lr=0.05)
+    opt_c = torch.optim.SGD(loss.critic_parameters(), lr=0.05)
+    stats = loss.update(batch, opt_a, opt_c, ppo_epochs=2, num_minibatches=2, generator=torch.Generator().manual_seed(3))
+    return params_of(actor), stats
+
+
+def test_proximal_anchor_without_lag_is_the_behaviour_update():
+    """Collected by the policy being updated, the proximal anchor is standard HAPPO (weights 1)."""
+    batch = hand_made_batch(make_actor(seed=0))
+    behaviour, _ = _updated("behaviour", batch)
+    proximal, stats = _updated("proximal", batch)
+    assert all(torch.allclose(a, b, atol=1e-6) for a, b in zip(behaviour, proximal))
+    assert stats["behaviour_weight_mean"] == pytest.approx(1.0, abs=1e-5)
+    assert stats["behaviour_weight_truncated"] == 0.0
+
+
+def test_proximal_anchor_clips_around_the_current_policy_and_weights_the_lag():
+    """A batch from an older policy: the behaviour anchor starts with clipped samples, the proximal one
+    starts unclipped and carries π_prox/π_behaviour as a weight, truncated at max_behaviour_weight."""
+    old = make_actor(seed=0)
+    batch = hand_made_batch(old)
+    current = make_actor(seed=0)
+    _perturb(current, scale=0.5, seed=4)  # the learner moved on since the batch was collected
+    critic = CentralCritic(feature_dim=F_DIM, n_agents=3, hidden=(8,))
+    view = batch.clone()
+    view.set(("humans", "mask"), torch.ones(4, 6, 3, 1, dtype=torch.bool))
+    view.get(("humans", "mask"))[0, 0, 0] = False  # one padding agent-step
+    loss = HAPPOLoss(current, critic, clip_anchor="proximal", max_behaviour_weight=1.2)
+    with torch.no_grad():  # the stored actions under the current policy
+        proximal = current.get_dist(view.clone()).log_prob(view.get(("humans", "action")))
+    behaviour = view.get(("humans", "action_log_prob")).clone()
+    stats = loss.anchor_to_proximal(view)
+    weight = view.get(("humans", "behaviour_weight"))
+    expected = (proximal - behaviour).exp().clamp(max=1.2)
+    expected[0, 0, 0] = 1.0
+    assert torch.allclose(weight, expected, atol=1e-5)
+    assert torch.allclose(view.get(("humans", "action_log_prob")), proximal, atol=1e-6)
+    assert 0.0 < stats["behaviour_weight_truncated"] < 1.0 and stats["behaviour_weight_max"] == pytest.approx(1.2)
+    # the first minibatch of an update: nothing clipped around π_prox, much clipped around π_behaviour
+    lagged = batch.clone()
+    lagged.set(("humans", "advantage"), torch.randn(4, 6, 3, 1, generator=torch.Generator().manual_seed(0)))
+    anchored = lagged.clone()
+    HAPPOLoss(current, critic, clip_anchor="proximal").anchor_to_proximal(anchored)
+    clip_behaviour = HAPPOLoss(current, critic).actor_loss(lagged)[0]["clip_fraction"]
+    clip_proximal = HAPPOLoss(current, critic).actor_loss(anchored)[0]["clip_fraction"]
+    assert clip_behaviour > 0.2 and float(clip_proximal) == 0.0
+
+
+def test_clip_anchor_is_checked():
+    actor = make_actor()
+    critic = CentralCritic(feature_dim=F_DIM, n_agents=3, hidden=(8,))
+    with pytest.raises(ValueError, match="clip_anchor='newest' must be one of"):
+        HAPPOLoss(actor, critic, clip_anchor="newest")
+    with pytest.raises(ValueError, match="max_behaviour_weight"):
+        HAPPOLoss(actor, critic, clip_anchor="proximal", max_behaviour_weight=0.5)

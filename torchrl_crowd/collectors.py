@@ -16,9 +16,17 @@ TensorDict, recurrent state (``rnn_hidden``) included, from one batch to the nex
 current weights are sent to every worker. The batches of the workers are concatenated along the env dimension in
 worker order, so the learner sees ``[num_envs, rollout_steps]`` exactly as with the in-process loop.
 
+With ``ray`` each actor hands its batch back as NumPy arrays (:class:`ArrayCollector`): Ray stores those in its
+shared-memory object store and the learner reads them without a copy, where a pickled TensorDict of torch tensors
+is copied into the store by the worker and out of it by the learner (≈ 0.3–0.9 s per 266 MB batch of the DMCA
+recipe at 128 envs, measured). The learner then concatenates the shares into one ``[num_envs, rollout_steps]``
+batch.
+
 ``collector.overlap=true`` lets the workers collect batch ``k + 1`` while the learner updates on batch ``k``. The
-workers then act with the weights the learner had before that update (a policy lag of one iteration; the update's
-importance ratios are taken against the stored behaviour log-probabilities, so PPO's clip bounds the lag's effect).
+workers then act with the weights the learner had before that update (a policy lag of one iteration). With
+``loss.clip_anchor=auto`` (the default) the update then centres its clip on the policy at its own start and weights
+each sample by the behaviour ratio (decoupled PPO, :class:`~torchrl_crowd.objectives.HAPPOLoss`), so the lag costs
+no trust region.
 The workers step a copy of the policy that only :class:`WorkerCollection` writes to, between two batches, so an
 update in progress never reaches an env step.
 """
@@ -27,17 +35,19 @@ from __future__ import annotations
 import copy
 import importlib.util
 import sys
+import warnings
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
+from torchrl.collectors import Collector
 from torchrl.envs.utils import ExplorationType
 
 from torchrl_crowd.recipes import Recipe, load_recipe_dict
 
-__all__ = ["DISTRIBUTED_KINDS", "WorkerEnv", "WorkerCollection", "make_worker_collection", "worker_seed",
-           "ray_available"]
+__all__ = ["DISTRIBUTED_KINDS", "ArrayCollector", "WorkerEnv", "WorkerCollection", "make_worker_collection",
+           "worker_seed", "ray_available", "batch_to_arrays", "arrays_into"]
 
 #: ``collector.kind`` values whose envs live outside the learner's process
 DISTRIBUTED_KINDS = ("multi_sync", "ray")
@@ -64,6 +74,75 @@ def worker_seed(seed: int, worker: int, start_iteration: int = 0) -> int:
     do not replay the episodes they began with.
     """
     return seed + 10_007 * worker + 1_000_003 * start_iteration
+
+
+#: what :meth:`ArrayCollector.next_arrays` returns: the root batch size, the batch size of every nested TensorDict
+#: (a group's ``[B, T, n]``), and one array per leaf; keys are tuples
+ArrayBatch = tuple[tuple[int, ...], dict[tuple[str, ...], tuple[int, ...]], dict[tuple[str, ...], Any]]
+
+
+def batch_to_arrays(batch: TensorDictBase) -> ArrayBatch:
+    """``batch`` as ``(batch_size, {nested key: batch_size}, {leaf key: array})``, each leaf a NumPy array on the CPU
+    (a torch tensor where NumPy has no such dtype, e.g. bfloat16). NumPy arrays cross Ray's object store without
+    being copied on the way out."""
+    nested, arrays = {}, {}
+    for key, value in batch.items(include_nested=True):
+        key = key if isinstance(key, tuple) else (key,)
+        if isinstance(value, TensorDictBase):
+            nested[key] = tuple(value.batch_size)
+            continue
+        value = value.detach().cpu()
+        arrays[key] = value if value.dtype == torch.bfloat16 else value.numpy()
+    return tuple(batch.batch_size), nested, arrays
+
+
+def _as_tensor(value) -> torch.Tensor:
+    if isinstance(value, torch.Tensor):
+        return value
+    with warnings.catch_warnings():  # arrays read from Ray's object store are read-only; they are only copied from
+        warnings.filterwarnings("ignore", message="The given NumPy array is not writable")
+        return torch.from_numpy(value)
+
+
+def arrays_into(shares: list[ArrayBatch], device: torch.device | str | None = None) -> TensorDictBase:
+    """Concatenate the workers' :func:`batch_to_arrays` shares along dim 0 into a new TensorDict.
+
+    Args:
+        shares: one share per worker, each ``[B_w, T]`` with the same keys, nested batch sizes past dim 0 and
+            trailing shapes.
+        device: where the batch is put (``None``: the CPU).
+
+    Returns:
+        ``[sum B_w, T]``, worker 0's envs first, every nested TensorDict with its own batch size (dim 0 summed).
+
+    Raises:
+        ValueError: the workers' shares differ in keys or in their batch sizes past dim 0.
+    """
+    size0, nested0, arrays0 = shares[0]
+    for w, (size, nested, arrays) in enumerate(shares):
+        if (set(arrays) != set(arrays0) or size[1:] != size0[1:]
+                or {k: v[1:] for k, v in nested.items()} != {k: v[1:] for k, v in nested0.items()}):
+            raise ValueError(f"collector worker {w} returned a batch {size} with keys {sorted(arrays)} where worker 0 "
+                             f"returned {size0} with {sorted(arrays0)}: the workers' envs must be built alike.")
+    rows = sum(size[0] for size, _, _ in shares)
+    batch = TensorDict({}, batch_size=(rows,) + tuple(size0[1:]))
+    for key in sorted(nested0, key=len):  # parents before children
+        batch.set(key, TensorDict({}, batch_size=(rows,) + tuple(nested0[key][1:])))
+    for key in arrays0:
+        batch.set(key, torch.cat([_as_tensor(arrays[key]) for _, _, arrays in shares]))
+    return batch if device is None else batch.to(device)
+
+
+class ArrayCollector(Collector):
+    """A :class:`torchrl.collectors.Collector` whose :meth:`next_arrays` returns the batch as :func:`batch_to_arrays`
+    (what each Ray actor of ``collector.kind=ray`` runs)."""
+
+    def next_arrays(self) -> ArrayBatch:
+        """The next batch ``[B_w, T]`` of this worker, as NumPy arrays."""
+        batch = self.next()
+        if batch is None:
+            raise RuntimeError("ArrayCollector: the collector has no frames left to collect (total_frames reached).")
+        return batch_to_arrays(batch.exclude("collector"))
 
 
 class WorkerEnv:
@@ -118,18 +197,22 @@ class WorkerCollection:
     is only read, between batches), and the returned batch is a copy that the next collection cannot overwrite.
 
     Args:
-        collector: a ``MultiSyncCollector`` (``cat_results=0``) or a ``RayCollector`` (``sync=True``).
+        collector: a ``MultiSyncCollector`` (``cat_results=0``) or a ``RayCollector`` (``sync=True``); a Ray one whose
+            actors are :class:`ArrayCollector` s is read through their ``next_arrays``.
         policy: the learner's policy module whose weights the workers follow.
         num_envs: total envs ``B``; rollout_steps: ``T``.
         overlap: collect the next batch while the caller works on this one.
+        device: where the batches of a Ray collector are assembled (the learner's device).
     """
 
     def __init__(self, collector, policy: torch.nn.Module, num_envs: int, rollout_steps: int,
-                 overlap: bool = False) -> None:
+                 overlap: bool = False, device: torch.device | str | None = None) -> None:
         self.collector, self.policy = collector, policy
         self.num_envs, self.rollout_steps = num_envs, rollout_steps
-        self.overlap = overlap
-        self._iterator = iter(collector)
+        self.overlap, self.device = overlap, device
+        self._arrays = isinstance(getattr(collector, "collector_class", None), type) and issubclass(
+            collector.collector_class, ArrayCollector)
+        self._iterator = None if self._arrays else iter(collector)
         self._prefetch = ThreadPoolExecutor(max_workers=1, thread_name_prefix="collect") if overlap else None
         self._pending: Future | None = None
         self.closed = False
@@ -137,16 +220,23 @@ class WorkerCollection:
     def __iter__(self) -> "WorkerCollection":
         return self
 
-    def _collect(self) -> TensorDictBase:
-        """One batch from the workers with the weights sent last; ``[num_envs, rollout_steps]``."""
+    def _collect(self, fresh: bool = False) -> TensorDictBase:
+        """One batch from the workers with the weights sent last; ``[num_envs, rollout_steps]``.
+
+        ``fresh``: return memory of its own, never a buffer the collector writes the next batch into."""
+        if self._arrays:
+            import ray
+
+            shares = ray.get([actor.next_arrays.remote() for actor in self.collector.remote_collectors])
+            return arrays_into(shares, device=self.device)  # a new batch: nothing the workers write to later
         batch = next(self._iterator)
-        batch = batch.reshape(self.num_envs, self.rollout_steps)  # Ray stacks [W, B/W, T]; multi_sync gives [B, T]
-        return batch.exclude("collector")
+        batch = batch.reshape(self.num_envs, self.rollout_steps).exclude("collector")  # multi_sync gives [B, T]
+        return batch.clone() if fresh else batch
 
     def _start(self) -> None:
         """Send the learner's weights (the workers are idle now) and start the next batch in the background."""
         self.collector.update_policy_weights_(self.policy)
-        self._pending = self._prefetch.submit(lambda: self._collect().clone())  # buffers are reused by the next batch
+        self._pending = self._prefetch.submit(self._collect, True)  # buffers are reused by the next batch
 
     def __next__(self) -> TensorDictBase:
         if not self.overlap:
@@ -217,7 +307,6 @@ def make_worker_collection(recipe: Recipe, policy: torch.nn.Module, start_iterat
             factories, behaviour, total_frames=-1, cat_results=0, use_buffers=True, num_threads=torch.get_num_threads(),
             num_sub_threads=cfg.worker_threads, auto_register_policy_transforms=False, init_fn=ignore_sigint, **common)
     else:
-        from torchrl.collectors import Collector
         from torchrl.collectors.distributed import RayCollector
 
         ray_cfg = resolved["collector"]["ray"]
@@ -226,8 +315,8 @@ def make_worker_collection(recipe: Recipe, policy: torch.nn.Module, start_iterat
             init["num_cpus"] = max(1, int(round(workers * ray_cfg["num_cpus_per_worker"])))
         remote = {"num_cpus": ray_cfg["num_cpus_per_worker"], "num_gpus": ray_cfg["num_gpus_per_worker"]}
         collector = RayCollector(
-            factories, behaviour, num_collectors=workers, sync=True, collector_class=Collector,
+            factories, behaviour, num_collectors=workers, sync=True, collector_class=ArrayCollector,
             total_frames=sys.maxsize,  # RayCollector reads -1 as "nothing to collect"; the train loop decides when to stop
             collector_kwargs={"auto_register_policy_transforms": False}, ray_init_config=init,
             remote_configs=remote, **common)
-    return WorkerCollection(collector, policy, num_envs, steps, overlap=cfg.overlap)
+    return WorkerCollection(collector, policy, num_envs, steps, overlap=cfg.overlap, device=device)

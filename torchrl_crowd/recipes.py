@@ -246,6 +246,16 @@ SCHEMA: dict[str, Any] = {
             choices=("happo", "ippo"),
         ),
         "clip_epsilon": Field("float", 0.2, "PPO ratio clip", minimum=0.0, exclusive_minimum=True),
+        "clip_anchor": Field(
+            "str", "auto", "what the ratio clip is centred on: behaviour (the policy that collected the batch, "
+            "standard PPO), proximal (the policy at the start of the update, the behaviour ratio as a weight: "
+            "decoupled PPO, for collector.overlap's one-iteration lag), auto (proximal with collector.overlap, "
+            "behaviour otherwise)", choices=("auto", "behaviour", "proximal"),
+        ),
+        "max_behaviour_weight": Field(
+            "float", 2.0, "loss.clip_anchor=proximal: upper bound of the weight pi_prox / pi_behaviour (null: none)",
+            minimum=1.0, nullable=True,
+        ),
         "entropy_coef": Field("float", 0.01, "entropy bonus weight", minimum=0.0),
         "value_clip": Field("float", 0.2, "value clip around the old value", minimum=0.0, exclusive_minimum=True),
         "huber_delta": Field("float", 10.0, "Huber delta of the value loss", minimum=0.0, exclusive_minimum=True),

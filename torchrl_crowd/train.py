@@ -303,6 +303,9 @@ def independent_ppo_update(loss: HAPPOLoss, batch: TensorDictBase, actor_optimiz
     batch = batch.clone(False)
     batch.set((G, "advantage"), advantage * mask.to(advantage.dtype))
     stats: dict[str, list[float]] = {}
+    if loss.clip_anchor == "proximal":  # the clip around the policy before this update (HAPPOLoss's clip_anchor)
+        for name, value in loss.anchor_to_proximal(batch).items():
+            stats[name] = [value]
 
     def step(value: torch.Tensor, optimizer) -> float:
         optimizer.zero_grad(set_to_none=True)
@@ -403,7 +406,17 @@ def _happo_loss(recipe: Recipe, networks, group: str, discriminator_loss=None) -
         value_clip=cfg.value_clip, huber_delta=cfg.huber_delta, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda,
         group=group, shared_actor=True, encoder=networks.encoder, discriminator_loss=discriminator_loss,
         max_grad_norm=recipe.optim.max_grad_norm, chunk_length=recipe.optim.sequence_length,
+        clip_anchor=resolved_clip_anchor(recipe), max_behaviour_weight=cfg.max_behaviour_weight,
     )
+
+
+def resolved_clip_anchor(recipe: Recipe) -> str:
+    """``loss.clip_anchor`` with ``auto`` resolved: ``proximal`` when ``collector.overlap`` lags the batches by one
+    update, ``behaviour`` otherwise (where both give the same update and ``behaviour`` skips a forward pass)."""
+    anchor = recipe.loss.clip_anchor
+    if anchor == "auto":
+        return "proximal" if recipe.collector.overlap else "behaviour"
+    return anchor
 
 
 def build_crowd_learner(recipe: Recipe, device: torch.device, seed: int) -> Learner:

@@ -34,6 +34,10 @@ def _masked_mean(value: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
     return (value * weight).sum() / weight.sum().clamp_min(1.0)
 
 
+#: values of ``HAPPOLoss(clip_anchor=...)`` (recipe ``loss.clip_anchor``)
+CLIP_ANCHORS = ("behaviour", "proximal")
+
+
 class HAPPOLoss(nn.Module):
     """Heterogeneous-Agent PPO for one agent group, with main and auxiliary value heads.
 
@@ -88,6 +92,16 @@ class HAPPOLoss(nn.Module):
         aux_value_coef: weight of the auxiliary head inside the value loss.
         samples_mc_entropy: samples for the entropy estimate when the distribution has no
             closed form (TanhNormal), as in TorchRL's PPO losses.
+        clip_anchor: what the ratio clip is centred on. ``"behaviour"`` (default): the policy that
+            collected the batch, i.e. the stored ``action_log_prob`` (standard PPO / HAPPO).
+            ``"proximal"``: the policy at the start of this update (decoupled PPO, Hilton et al.,
+            *Batch size-invariance for policy optimization*, 2022): the clipped surrogate is taken
+            on ``π/π_prox`` and weighted by ``w = π_prox/π_behaviour`` (detached), so a batch
+            collected by an older policy (``collector.overlap``) still gets a full trust region
+            around the current one. With no lag, ``π_prox = π_behaviour`` and both anchors give the
+            same update (up to float rounding; ``"proximal"`` costs one extra forward pass).
+        max_behaviour_weight: upper bound of ``w`` with ``clip_anchor="proximal"`` (truncated
+            importance weight, as V-trace's ρ̄; ``None``: not truncated).
         chunk_length: with a recurrent encoder, the actor is trained on chunks of this many
             steps, each starting from the recurrent state stored at collection (HARL's
             ``data_chunk_length``; truncated back-propagation through time). Short chunks give
@@ -123,6 +137,8 @@ class HAPPOLoss(nn.Module):
         aux_value_coef: float = 1.0,
         samples_mc_entropy: int = 1,
         chunk_length: int | None = None,
+        clip_anchor: str = "behaviour",
+        max_behaviour_weight: float | None = 2.0,
     ) -> None:
         super().__init__()
         checks = {
@@ -141,6 +157,10 @@ class HAPPOLoss(nn.Module):
             checks["chunk_length"] = (chunk_length, isinstance(chunk_length, int) and chunk_length >= 1, "an int >= 1 or None")
         if max_grad_norm is not None:
             checks["max_grad_norm"] = (max_grad_norm, max_grad_norm > 0.0, "> 0 or None")
+        if max_behaviour_weight is not None:
+            checks["max_behaviour_weight"] = (max_behaviour_weight, max_behaviour_weight >= 1.0, ">= 1 or None")
+        if clip_anchor not in CLIP_ANCHORS:
+            raise ValueError(f"HAPPOLoss: clip_anchor={clip_anchor!r} must be one of {CLIP_ANCHORS}.")
         for name, (value, ok, rule) in checks.items():
             if not ok or (isinstance(value, float) and math.isnan(value)):
                 raise ValueError(f"HAPPOLoss: {name}={value!r} must be {rule}.")
@@ -169,6 +189,8 @@ class HAPPOLoss(nn.Module):
         self.aux_value_coef = float(aux_value_coef)
         self.samples_mc_entropy = int(samples_mc_entropy)
         self.chunk_length = chunk_length
+        self.clip_anchor = clip_anchor
+        self.max_behaviour_weight = None if max_behaviour_weight is None else float(max_behaviour_weight)
         self.last_permutation: list[int] | None = None
         g = group
         self.keys = {
@@ -183,6 +205,7 @@ class HAPPOLoss(nn.Module):
             "target_main": (g, "value_target_main"),
             "target_aux": (g, "value_target_aux"),
             "mask": (g, "mask"),
+            "behaviour_weight": (g, "behaviour_weight"),
         }
 
     # ------------------------------------------------------------------ parameters
@@ -247,6 +270,10 @@ class HAPPOLoss(nn.Module):
             tensordict: agent-steps ``[..., n]`` with action, behaviour log-prob, advantage.
             actor: the actor to evaluate (default: the shared one).
 
+        With a ``(G, "behaviour_weight")`` entry (written by :meth:`anchor_to_proximal`) the
+        surrogate of each sample is multiplied by it, and ``(G, "action_log_prob")`` is then the
+        proximal policy's log-probability the clip is centred on.
+
         Returns:
             ``(TensorDict(loss_objective, loss_entropy, entropy, clip_fraction, kl_approx), feature)``.
         """
@@ -268,6 +295,9 @@ class HAPPOLoss(nn.Module):
         # clip in log space like torchrl's ClipPPOLoss, so both give identical numbers
         log_weight_clip = log_weight.clamp(math.log1p(-self.clip_epsilon), math.log1p(self.clip_epsilon))
         gain = torch.minimum(log_weight.exp() * advantage, log_weight_clip.exp() * advantage)
+        behaviour_weight = tensordict.get(self.keys["behaviour_weight"], None)
+        if behaviour_weight is not None:
+            gain = gain * behaviour_weight.reshape(log_prob.shape).unsqueeze(-1)
         entropy = self._entropy(dist)
         out = TensorDict(
             {
@@ -551,6 +581,37 @@ class HAPPOLoss(nn.Module):
             work.set(pooled_key, scan_encoder.pool(scan))
         return work
 
+    def anchor_to_proximal(self, view: TensorDictBase, proximal_log_prob: torch.Tensor | None = None,
+                           actor: TensorDictModuleBase | None = None) -> dict[str, float]:
+        """Centre the clip of ``view`` on the proximal policy (``clip_anchor="proximal"``), in place.
+
+        Args:
+            view: agent-steps ``[..., n]`` with the behaviour ``(G, "action_log_prob")``.
+            proximal_log_prob: the log-probabilities of the same actions under the policy at the
+                start of the update (no gradient), any shape with as many elements; ``None``:
+                computed now with ``actor`` (default: the shared one).
+
+        Writes ``(G, "action_log_prob")`` := ``proximal_log_prob`` and ``(G, "behaviour_weight")``
+        := ``min(exp(proximal − behaviour), max_behaviour_weight)`` (1 on padding agent-steps).
+        Returns the weight's mean and maximum over the live agent-steps and the share truncated.
+        """
+        behaviour = view.get(self.keys["log_prob"])
+        if proximal_log_prob is None:
+            proximal_log_prob = self._log_prob(view, self.actors[0] if actor is None else actor)
+        proximal = proximal_log_prob.detach().reshape(behaviour.shape)
+        live = agent_mask(view, self.group).reshape(behaviour.shape)
+        weight = torch.where(live, (proximal - behaviour).exp(), torch.ones_like(behaviour))
+        truncated = torch.zeros_like(live)
+        if self.max_behaviour_weight is not None:
+            truncated = live & (weight > self.max_behaviour_weight)
+            weight = weight.clamp(max=self.max_behaviour_weight)
+        view.set(self.keys["log_prob"], proximal)
+        view.set(self.keys["behaviour_weight"], weight)
+        n_live = live.sum().clamp_min(1)
+        return {"behaviour_weight_mean": float(weight[live].sum() / n_live),
+                "behaviour_weight_max": float(weight[live].max()) if bool(live.any()) else 1.0,
+                "behaviour_weight_truncated": float(truncated.sum() / n_live)}
+
     @torch.no_grad()
     def _log_prob(self, view: TensorDictBase, actor: TensorDictModuleBase) -> torch.Tensor:
         return self._dist(view, self.features(view), actor).log_prob(view.get(self.keys["action"]))
@@ -603,6 +664,11 @@ class HAPPOLoss(nn.Module):
         advantage = advantage * mask.to(advantage.dtype)
         permutation = torch.randperm(n_agents, generator=generator).tolist()
         self.last_permutation = permutation
+        proximal = None
+        if self.clip_anchor == "proximal":  # every agent's log-probs under the policy before any update of this call
+            with record_function("happo.proximal_log_prob"):
+                proximal = [self._log_prob(self._agent_view(actor_batch, agent, advantage, mask), self._actor(agent))
+                            for agent in range(n_agents)]
         factor = torch.ones(*actor_batch.batch_size, 1, 1, dtype=advantage.dtype, device=advantage.device)
         stats: dict[str, list[float]] = {}
 
@@ -614,6 +680,9 @@ class HAPPOLoss(nn.Module):
         for position, agent in enumerate(permutation):
             actor = self._actor(agent)
             view = self._agent_view(actor_batch, agent, advantage * factor, mask)
+            if proximal is not None:
+                for name, value in self.anchor_to_proximal(view, proximal[agent]).items():
+                    record(name, value)
             if position < n_agents - 1:
                 shared_changed = position > 0 and (self.shared_actor or self.encoder is not None)
                 with record_function("happo.log_prob"):
