@@ -165,3 +165,35 @@ def test_goal_sensitivity_probe_measures_the_turn_response_to_the_goal_direction
     assert seeker["slope_mean"] == pytest.approx(0.5) and seeker["slope_std"] == pytest.approx(0.0, abs=1e-6)
     measured = probe.sensitivity(trained, "square_cross", states=4)
     assert set(measured) == {"slope_mean", "slope_std", "omega_mean"} and abs(measured["slope_mean"]) <= 1.0
+
+
+def test_collision_breakdown_tells_walls_from_humans():
+    """Four hand-made episodes: at the goal, into a human, into the west wall, still going."""
+    import importlib.util
+
+    from tensordict import TensorDict
+
+    script = Path(__file__).resolve().parent.parent / "benchmarks" / "robot_collision_breakdown.py"
+    spec = importlib.util.spec_from_file_location("robot_collision_breakdown", script)
+    probe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(probe)
+    B, T = 4, 3
+    half = 4.0  # a square room of side 8 m
+    corners = torch.tensor([[-half, -half], [half, -half], [half, half], [-half, half]])
+    walls = torch.stack((corners, corners.roll(-1, 0)), 1)                 # [4, 2, 2]: S, E, N, W
+    position = torch.zeros(B, T, 2, 2)                                     # one human, then the robot
+    position[..., 0, :] = torch.tensor([0.0, 2.0])                         # the human
+    position[1, :, 1] = torch.tensor([0.0, 1.45])                          # robot touching the human
+    position[2, :, 1] = torch.tensor([-half + 0.3, -2.8])                  # robot touching the west wall
+    reached, collided = torch.zeros(B, T, 1, 1, dtype=torch.bool), torch.zeros(B, T, 1, 1, dtype=torch.bool)
+    reached[0, 1:] = True
+    collided[1, 2], collided[2, 1:] = True, True
+    rollout = TensorDict({"next": {
+        "robot": {"info": {"reached_goal": reached, "collided": collided}},
+        "world": {"position": position, "radius": torch.full((B, T, 2), 0.3), "walls": walls.expand(B, T, 4, 2, 2)},
+    }}, batch_size=[B, T])
+    ending = probe.classify_endings(rollout, touch=0.02)
+    assert ending["outcome"].tolist() == [probe.GOAL, probe.HUMAN, probe.WALL, probe.TIMEOUT]
+    assert ending["step"].tolist() == [1, 2, 1, T - 1]
+    assert ending["side"].tolist() == [-1, -1, probe.SIDES.index("W"), -1]
+    assert torch.allclose(ending["position"][2], torch.tensor([-half + 0.3, -2.8]))

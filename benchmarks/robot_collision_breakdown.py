@@ -1,0 +1,140 @@
+"""What a robot ran into: a human or a wall, where, and after how long — per robot and Table II cell.
+
+Table II counts a collision without saying with what. For each robot (zoo name or checkpoint) and
+each cell (scenario, crowd), one batched rollout of ``--envs`` episodes (deterministic robot
+actions, env seed 0, each env's first episode, the cell's time limit) and, at the step each episode
+ends: the outcome (goal, collision with a human, collision with a wall, timeout), which walls were
+hit (the nearest wall segment: north / south / east / west of the room's centre) and the robot's mean
+position there, and the mean time of the collisions::
+
+    python benchmarks/robot_collision_breakdown.py dmca/proposed_3c runs/robot/dmca_sfm_c-s1/checkpoints/iter_000060.pt
+
+The default cells are Table II's three circle_cross ones with CrowdNav's south start
+(``--cells`` takes ``scenario:crowd`` pairs, e.g. ``square_cross:sfm_c``). A collision is put on
+the wall when the robot's disc is within ``--touch`` m of a wall and farther from every human, on
+a human otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import torch
+
+CELLS = ("circle_cross:proposed_3c/circle_cross", "circle_cross:p_rl/circle_cross", "circle_cross:sfm_a")
+
+
+#: outcome codes of :func:`classify_endings`
+GOAL, HUMAN, WALL, TIMEOUT = range(4)
+#: wall sides of :func:`classify_endings` (index into this string; -1: no wall hit)
+SIDES = "NSEW"
+
+
+def classify_endings(rollout, touch: float) -> dict[str, torch.Tensor]:
+    """How each env's first episode of a robot rollout ended, and where.
+
+    Args:
+        rollout: ``[B, T]`` TensorDict of a robot env with ``("next", "robot", "info", "reached_goal" | "collided")``
+            ``[B, T, 1, 1]`` and ``("next", "world", "position" [B, T, A, 2] | "radius" [B, T, A] |
+            "walls" [B, T, W, 2, 2])``, the robot the last of the ``A`` agents.
+        touch: a collision with the robot's disc this close (m) to a wall, and farther from every human, is the
+            wall's.
+
+    Returns:
+        ``outcome`` [B] (``GOAL``, ``HUMAN``, ``WALL``, ``TIMEOUT``), ``step`` [B] (index of the ending step;
+        ``T - 1`` for a timeout), ``side`` [B] (index into ``SIDES`` of the wall hit, -1 otherwise: the nearest
+        wall segment, north/south/east/west of the room's centre) and ``position`` [B, 2] (the robot's there).
+    """
+    from torchrl_crowd.sim.geometry import point_segment_distance
+
+    info = rollout["next", "robot", "info"]
+    reached = info["reached_goal"][..., 0, 0]                               # [B, T]
+    collided = info["collided"][..., 0, 0]
+    ended = reached | collided
+    any_end = ended.any(-1)
+    steps = ended.shape[-1]
+    step = torch.where(any_end, ended.float().argmax(-1), torch.full_like(any_end, steps - 1, dtype=torch.long))
+    rows = torch.arange(ended.shape[0])
+    world = rollout["next", "world"]
+    position = world["position"][rows, step]                                # [B, A, 2]
+    radius = world["radius"][rows, step]                                    # [B, A]
+    walls = world["walls"][rows, step]                                      # [B, W, 2, 2]
+    robot = position[:, -1:]
+    wall_gap, nearest = (point_segment_distance(robot, walls)[:, 0] - radius[:, -1:]).min(-1)
+    human_gap = ((position[:, :-1] - robot).norm(dim=-1) - radius[:, :-1] - radius[:, -1:]).amin(-1)
+    hit = collided[rows, step] & any_end
+    on_wall = hit & (wall_gap <= touch) & (human_gap > wall_gap)
+    outcome = torch.full_like(step, TIMEOUT)
+    outcome[reached[rows, step] & any_end & ~hit] = GOAL
+    outcome[hit & ~on_wall] = HUMAN
+    outcome[on_wall] = WALL
+    segment = walls[rows, nearest]                                          # [B, 2, 2] the nearest wall
+    middle, edge = segment.mean(1), segment[:, 1] - segment[:, 0]
+    horizontal = edge[:, 0].abs() >= edge[:, 1].abs()                       # a north or south wall
+    side = torch.where(horizontal, torch.where(middle[:, 1] >= 0, 0, 1), torch.where(middle[:, 0] >= 0, 2, 3))
+    return {"outcome": outcome, "step": step, "side": torch.where(on_wall, side, -1), "position": robot[:, 0]}
+
+
+def breakdown(name: str, scenario: str, crowd: str, envs: int, n_humans: int, touch: float) -> dict:
+    """Outcome shares and where the collisions happened, for one robot in one cell."""
+    from torchrl_crowd.robots import RobotPolicy
+    from torchrl_crowd.scenarios import get as get_scenario
+
+    policy = RobotPolicy.load(name)
+    options = {"robot_start": "south"} if scenario == "circle_cross" else {}
+    env = policy.make_env(scenario=get_scenario(scenario, **options), crowd=crowd, n_humans=n_humans,
+                          num_envs=envs, seed=0)
+    torch.manual_seed(0)
+    steps = int(round(policy.recipe.env.time_limit / policy.recipe.env.dt))
+    with torch.no_grad():
+        rollout = env.rollout(steps, policy, break_when_any_done=False)
+    env.close()
+    ending = classify_endings(rollout, touch)
+    outcome, step, dt = ending["outcome"], ending["step"].float(), policy.recipe.env.dt
+    on_wall, on_human = outcome == WALL, outcome == HUMAN
+    counts = torch.bincount(ending["side"][on_wall], minlength=len(SIDES)).tolist()
+    return {
+        "robot": name, "cell": f"{scenario}:{crowd}", "episodes": envs,
+        **{key: float((outcome == code).float().mean())
+           for key, code in (("goal", GOAL), ("human", HUMAN), ("wall", WALL), ("timeout", TIMEOUT))},
+        "wall_xy": tuple(ending["position"][on_wall].mean(0).tolist()) if bool(on_wall.any()) else None,
+        "walls_hit": " ".join(f"{side} {count}" for side, count in zip(SIDES, counts) if count),
+        "wall_time_s": float((step[on_wall].mean() + 1) * dt) if bool(on_wall.any()) else float("nan"),
+        "human_time_s": float((step[on_human].mean() + 1) * dt) if bool(on_human.any()) else float("nan"),
+    }
+
+
+def _seconds(value: float) -> str:
+    return "–" if value != value else f"{value:.1f}"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("robots", nargs="+", help="robot zoo names (e.g. dmca/sfm_c) or checkpoint paths")
+    parser.add_argument("--cells", nargs="+", default=list(CELLS), help="scenario:crowd pairs")
+    parser.add_argument("--envs", type=int, default=100, help="episodes per robot and cell")
+    parser.add_argument("--n-humans", type=int, default=4)
+    parser.add_argument("--touch", type=float, default=0.02, help="m: a collision this close to a wall is the wall's")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    cells = []
+    for cell in args.cells:
+        scenario, sep, crowd = cell.partition(":")
+        if not sep or not scenario or not crowd:
+            parser.error(f"--cells: {cell!r} is not scenario:crowd (e.g. circle_cross:sfm_a)")
+        cells.append((scenario, crowd))
+    print("robot | cell | goal | human collision | wall collision | timeout | walls hit (episodes) | "
+          "mean wall-hit position (x, y) [m] | "
+          "mean time of wall / human hits [s]")
+    print("---|---|---|---|---|---|---|---|---")
+    for name in args.robots:
+        for scenario, crowd in cells:
+            r = breakdown(name, scenario, crowd, args.envs, args.n_humans, args.touch)
+            where = "–" if r["wall_xy"] is None else f"({r['wall_xy'][0]:+.2f}, {r['wall_xy'][1]:+.2f})"
+            print(f"{r['robot']} | {r['cell']} | {r['goal']:.2f} | {r['human']:.2f} | {r['wall']:.2f} | "
+                  f"{r['timeout']:.2f} | {r['walls_hit'] or '–'} | {where} | {_seconds(r['wall_time_s'])} / {_seconds(r['human_time_s'])}",
+                  flush=True)
+
+
+if __name__ == "__main__":
+    main()
