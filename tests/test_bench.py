@@ -7,6 +7,7 @@ import sys
 
 from torchrl_crowd import bench
 
+from _scripts import load_script  # noqa: E402
 from _tiny_recipe import TINY  # noqa: E402
 
 
@@ -55,12 +56,7 @@ def test_the_training_profile_labels_every_phase(tmp_path):
 
 
 def _bench_crowds():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("bench_crowds_script", bench.benchmarks_dir() / "bench_crowds.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script(bench.benchmarks_dir() / "bench_crowds.py", "bench_crowds_script")
 
 
 def test_bench_crowds_skips_a_peer_that_is_not_installed_and_says_so(monkeypatch, capsys):

@@ -2,19 +2,16 @@
 from __future__ import annotations
 
 import csv
-import importlib.util
 from pathlib import Path
 
 import pytest
+from _scripts import load_script
 
 SCRIPT = Path(__file__).resolve().parent.parent / "docs" / "gen_training_curves.py"
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location("gen_training_curves", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script(SCRIPT)
 
 
 def _run(directory: Path, success: list[float], frames_step: int = 2048) -> Path:

@@ -8,6 +8,7 @@ import matplotlib.image as mpimg
 import pytest
 import torch
 import yaml
+from _scripts import load_script
 
 from torchrl_crowd.cli import main as cli_main
 from torchrl_crowd.data import extract_interactions, load_trajectories
@@ -145,11 +146,7 @@ def test_feature_histograms_wrap_many_models_and_share_each_features_y_axis(tmp_
 def test_table1_breakdown_splits_best_of_k_from_one_sample(tmp_path, capsys):
     """benchmarks/table1_breakdown.py: a deterministic model's best of k is its one sample (no spread);
     a model whose samples differ gains from the pick (ADE_k < ADE_1) and has a spread > 0."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("table1_breakdown", ROOT / "benchmarks" / "table1_breakdown.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = load_script("benchmarks/table1_breakdown.py")
     table = tmp_path / "breakdown.md"
     assert module.main(["--recipe", str(_recipe(tmp_path, replay={"samples": 4})), "--rule-based", "orca", "pt_orca",
                         "--markdown", str(table), "--per-step", "2"]) == 0
@@ -172,13 +169,9 @@ def test_table1_breakdown_splits_best_of_k_from_one_sample(tmp_path, capsys):
 
 def test_table1_breakdown_scores_each_code_alone(tmp_path):
     """--per-code: one row per code of a learned crowd, each a single deterministic sample (no spread)."""
-    import importlib.util
-
     from torchrl_crowd.crowds import LearnedCrowd
 
-    spec = importlib.util.spec_from_file_location("table1_breakdown", ROOT / "benchmarks" / "table1_breakdown.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = load_script("benchmarks/table1_breakdown.py")
     from torchrl_crowd.eval.runner import replay_options
 
     recipe, _ = load_eval_recipe(_recipe(tmp_path, replay={"samples": 3}))
@@ -211,11 +204,7 @@ def test_learned_models_are_labelled_by_run_directory_even_with_a_dot_in_its_nam
 def test_solo_walk_measures_the_offset_from_the_start_goal_line(capsys):
     """benchmarks/solo_walk.py: a lone walker starts on its line and walks along it (the offset stays
     well below the walked distance), in every direction alike up to float rounding."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("solo_walk", ROOT / "benchmarks" / "solo_walk.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = load_script("benchmarks/solo_walk.py")
     offsets, dt = module.lateral_offsets("proposed_3c_pace/open_room", distance=3.0, directions=4, seconds=1.0, z=1)
     assert offsets.shape == (4, 11) and dt == pytest.approx(0.1)
     assert offsets[:, 0].abs().max() < 1e-5 and offsets.abs().max() < 1.0

@@ -1,20 +1,17 @@
 """The shipped examples run end to end (tiny sizes)."""
 from __future__ import annotations
 
-import importlib.util
 import math
 from pathlib import Path
 
 import pytest
+from _scripts import load_script
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
 def _load(name: str):
-    spec = importlib.util.spec_from_file_location(name, EXAMPLES / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script(EXAMPLES / f"{name}.py")
 
 
 TINY = ["--num-envs", "4", "--steps", "20", "--epochs", "2", "--minibatch", "40", "--n-rays", "8", "--cells", "16",

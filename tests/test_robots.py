@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from _scripts import load_script
 from torchrl.envs.utils import check_env_specs
 
 from torchrl_crowd.crowds import ORCA
@@ -142,12 +143,7 @@ def test_a_robot_env_runs_among_the_shipped_spdiff_crowd():
 
 
 def test_goal_sensitivity_probe_measures_the_turn_response_to_the_goal_direction(robot_run):
-    import importlib.util
-
-    script = Path(__file__).resolve().parent.parent / "benchmarks" / "robot_goal_sensitivity.py"
-    spec = importlib.util.spec_from_file_location("robot_goal_sensitivity", script)
-    probe = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(probe)
+    probe = load_script("benchmarks/robot_goal_sensitivity.py")
     trained = RobotPolicy.load(robot_run)
 
     class GoalSeeker:
@@ -169,14 +165,9 @@ def test_goal_sensitivity_probe_measures_the_turn_response_to_the_goal_direction
 
 def test_collision_breakdown_tells_walls_from_humans():
     """Four hand-made episodes: at the goal, into a human, into the west wall, still going."""
-    import importlib.util
-
     from tensordict import TensorDict
 
-    script = Path(__file__).resolve().parent.parent / "benchmarks" / "robot_collision_breakdown.py"
-    spec = importlib.util.spec_from_file_location("robot_collision_breakdown", script)
-    probe = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(probe)
+    probe = load_script("benchmarks/robot_collision_breakdown.py")
     B, T = 4, 3
     half = 4.0  # a square room of side 8 m
     corners = torch.tensor([[-half, -half], [half, -half], [half, half], [-half, half]])
