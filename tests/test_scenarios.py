@@ -67,6 +67,26 @@ def test_square_cross_humans_come_from_four_sides_and_robot_from_bottom_left():
     assert (eps.goal[:, 4, 1] > 2.0).all()
 
 
+def test_square_cross_line_goals_span_the_top_goal_line_and_keep_the_rest():
+    generator = lambda: torch.Generator().manual_seed(0)  # noqa: E731
+    paper = SquareCross().sample(512, 4, True, generator(), "cpu")
+    line = SquareCross(robot_goals="line").sample(512, 4, True, generator(), "cpu")
+    # the paper's two goals; the line's goals anywhere from the top-left to the top-right corner
+    assert set(paper.goal[:, 4, 0].tolist()) == {0.0, 1.350000023841858}
+    goal_x, goal_y = line.goal[:, 4, 0], line.goal[:, 4, 1]
+    assert torch.allclose(goal_y, torch.full_like(goal_y, 2.3))
+    assert goal_x.min() > -1.35 and goal_x.max() < 1.35 and goal_x.min() < -1.2 and goal_x.max() > 1.2
+    assert goal_x.unique().numel() == 512
+    bearing = torch.atan2(line.goal[:, 4, 1] - line.start[:, 4, 1], line.goal[:, 4, 0] - line.start[:, 4, 0])
+    assert bearing.max() - bearing.min() > torch.deg2rad(torch.tensor(28.0))
+    # the humans, the robot's start and the walls are the paper's
+    assert torch.equal(line.start, paper.start) and torch.equal(line.goal[:, :4], paper.goal[:, :4])
+    assert torch.equal(line.walls, paper.walls)
+    assert "robot_goals='line'" in repr(SquareCross(robot_goals="line")) and "robot_goals" not in repr(SquareCross())
+    with pytest.raises(ValueError, match="unknown robot_goals 'corner'.*line"):
+        SquareCross(robot_goals="corner")
+
+
 def test_get_unknown_scenario_names_the_choices():
     with pytest.raises(ValueError, match="unknown scenario 'nope'.*circle_cross"):
         scenarios.get("nope")

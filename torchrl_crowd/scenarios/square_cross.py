@@ -15,26 +15,39 @@ class SquareCross(Scenario):
     start slots ``inset`` metres from its wall; a human starting at a slot walks to the mirrored
     point on the opposite side. Humans are dealt to the sides in turn (a random side order per
     episode), so 4 humans come from 4 different directions. The robot starts in the bottom-left
-    corner area and heads for the top-right corner or the middle of the top wall (chosen at random);
-    the two slots next to its start and the slot whose goal is its start are then not used by
-    humans. The robot's goals lie on the humans' goal line at the top: goals are not obstacles,
-    and a finished agent leaves the scene by default (``on_done="leave"``).
+    corner area and heads for the top-right corner or the middle of the top wall (chosen at random,
+    ``robot_goals="paper"``, the paper's real-world test), or for a point drawn uniformly on the
+    humans' goal line at the top, from the top-left to the top-right corner (``robot_goals="line"``:
+    the goal's bearing from the start then varies over 30° instead of taking two values, so a robot
+    trained here cannot reach its goal without reading where it is); the two slots next to its start
+    and the slot whose goal is its start are then not used by humans. Goals are not obstacles, and a
+    finished agent leaves the scene by default (``on_done="leave"``).
 
     Args:
         width: room width along x (m); height: room length along y (m).
         inset: distance of the start/goal lines from the walls (m).
         position_noise: half-width of the uniform jitter of starts and goals (m).
+        robot_goals: ``"paper"`` or ``"line"`` (above).
     """
+
+    #: accepted values of ``robot_goals``
+    ROBOT_GOALS = ("paper", "line")
 
     name = "square_cross"
     default_humans = 4
 
-    def __init__(self, width: float = 3.7, height: float = 5.6, inset: float = 0.5, position_noise: float = 0.1):
+    def __init__(self, width: float = 3.7, height: float = 5.6, inset: float = 0.5, position_noise: float = 0.1,
+                 robot_goals: str = "paper"):
         if width < 2.5 or height < 2.5:
             raise ValueError(f"SquareCross needs width and height >= 2.5 m for its slots, got {width} × {height}")
         if not (0.35 <= inset < min(width, height) / 4) or position_noise < 0 or position_noise > 0.15:
             raise ValueError("SquareCross needs 0.35 <= inset < min(width, height)/4 and 0 <= position_noise <= 0.15")
+        if robot_goals not in self.ROBOT_GOALS:
+            raise ValueError(f"SquareCross: unknown robot_goals {robot_goals!r}; choose one of {list(self.ROBOT_GOALS)} "
+                             "('paper': the top-right corner or the middle of the top wall, 'line': anywhere on the "
+                             "top goal line)")
         self.width, self.height, self.inset, self.position_noise = width, height, inset, position_noise
+        self.robot_goals = robot_goals
         self.extent = (width / 2, height / 2)
         hx, hy = width / 2 - inset, height / 2 - inset
         lat_x = [-0.75 * hx, 0.0, 0.75 * hx]
@@ -91,12 +104,18 @@ class SquareCross(Scenario):
         if robot:
             r_start = torch.tensor(self._robot_start, device=device).expand(num_envs, 1, 2)
             r_start = r_start + uniform(generator, (num_envs, 1, 2), -noise, noise, device)
-            pick = torch.randint(0, 2, (num_envs,), generator=generator, device=device)
-            r_goal = self._robot_goals.to(device)[pick].unsqueeze(1)
+            if self.robot_goals == "line":
+                hx, hy = self.extent[0] - self.inset, self.extent[1] - self.inset
+                r_goal = torch.stack((uniform(generator, (num_envs, 1), -hx, hx, device),
+                                      torch.full((num_envs, 1), hy, device=device)), dim=-1)
+            else:
+                pick = torch.randint(0, 2, (num_envs,), generator=generator, device=device)
+                r_goal = self._robot_goals.to(device)[pick].unsqueeze(1)
             start = torch.cat((start, r_start), dim=1)
             goal = torch.cat((goal, r_goal), dim=1)
         walls = rectangle_walls(self.width / 2, self.height / 2, device).expand(num_envs, 4, 2, 2)
         return Episodes(start=start, goal=goal, walls=walls.clone())
 
     def __repr__(self) -> str:
-        return f"SquareCross(width={self.width}, height={self.height})"
+        goals = "" if self.robot_goals == "paper" else f", robot_goals={self.robot_goals!r}"
+        return f"SquareCross(width={self.width}, height={self.height}{goals})"
