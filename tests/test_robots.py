@@ -62,6 +62,21 @@ def test_robot_policy_loads_acts_and_refuses_a_crowd_checkpoint(robot_run):
         RobotPolicy.load("dmca/nothing_here")
 
 
+def test_a_goal_line_robot_keeps_its_line_at_home_and_is_tested_in_other_rooms_as_they_are(tmp_path):
+    """``env.kwargs.scenario_kwargs`` are the recipe scenario's own: its training and default envs use them,
+    an env in another scenario (Table II's cells, demos) is built without them."""
+    train(load_recipe(RECIPE.with_name("dmca_sfm_c_goal_line.yaml"), TINY), tmp_path, echo=lambda *_: None)
+    policy = RobotPolicy.load(tmp_path)
+    home = policy.make_env(num_envs=64).base_env.scenario
+    assert home.robot_goals == "line"
+    elsewhere = policy.make_env(scenario="circle_cross", crowd="sfm_a", num_envs=2)
+    assert elsewhere.base_env.scenario.name == "circle_cross"
+    assert policy.make_env(scenario="square_cross", num_envs=2).base_env.scenario.robot_goals == "paper"
+    demo = policy.make_demo_env(scenario="circle_cross")
+    assert demo.base_env.scenario.name == "circle_cross"
+    assert policy.make_demo_env().base_env.scenario.robot_goals == "line"
+
+
 def test_exported_actor_matches_pytorch_and_the_env_policy(robot_run, tmp_path):
     pytest.importorskip("onnx")
     policy = RobotPolicy.load(robot_run)

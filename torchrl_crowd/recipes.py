@@ -1188,6 +1188,12 @@ def _scenario(env_cfg: Mapping[str, Any], env_kwargs: dict, training: bool, lear
     return scenario, kwargs
 
 
+def without_scenario_options(env_kwargs: Mapping[str, Any]) -> dict:
+    """``env_kwargs`` less ``scenario_kwargs``: for an env built in another scenario than the recipe's,
+    whose options (e.g. square_cross's ``robot_goals``) are the recipe scenario's own."""
+    return {key: value for key, value in env_kwargs.items() if key != "scenario_kwargs"}
+
+
 def _with_reward_costs(env_kwargs: dict, reward_key: str, costs: dict[str, tuple[float, str]]) -> dict:
     """A copy of ``env_kwargs`` with ``reward_key`` (``human_reward`` / ``robot_reward``) set to the paper's
     reward plus the costs of ``costs`` (``{RewardParams field: (value, recipe key)}``) that are > 0.
@@ -1213,7 +1219,8 @@ def build_robot_env(recipe: Recipe, *, num_envs: int | None = None, seed: int | 
                     training: bool = False):
     """The robot's env of a ``run.learner=robot`` recipe: its crowd drives the humans (see
     :func:`torchrl_crowd.robots.make_robot_env`); ``scenario`` / ``crowd`` / ``n_humans`` override the
-    recipe's for testing the trained robot elsewhere. ``training=True`` (the runner's env) applies
+    recipe's for testing the trained robot elsewhere (a given ``scenario`` is used as it is: the recipe's
+    ``env.kwargs.scenario_kwargs`` belong to its own scenario and are dropped). ``training=True`` (the runner's env) applies
     ``env.mirror``, ``env.heading_noise`` (to the robot), ``env.wall_shift`` and ``env.open_fraction`` to the recipe's
     scenario; evaluation envs keep the scenario as it is.
 
@@ -1230,6 +1237,8 @@ def build_robot_env(recipe: Recipe, *, num_envs: int | None = None, seed: int | 
                                     {"time_penalty": (robot_cfg["time_penalty"], "robot.time_penalty")})
     if scenario is None:
         scenario, env_kwargs = _scenario(env_cfg, env_kwargs, training, learner="robot")
+    else:
+        env_kwargs = without_scenario_options(env_kwargs)
     try:
         return make_robot_env(
             scenario=scenario, crowd=crowd_name,

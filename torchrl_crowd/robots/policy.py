@@ -109,16 +109,18 @@ class RobotPolicy(TensorDictModuleBase):
         from torchrl.envs import TransformedEnv
 
         from torchrl_crowd.envs import CrowdEnv
+        from torchrl_crowd.recipes import without_scenario_options
         from torchrl_crowd.transforms import ScanStack
 
         cfg = self.recipe.to_dict()
         env_cfg = cfg["env"]
+        env_kwargs = env_cfg["kwargs"] if scenario is None else without_scenario_options(env_cfg["kwargs"])
         device = next(self.networks.parameters()).device if device is None else device
         base = CrowdEnv(scenario=env_cfg["scenario"] if scenario is None else scenario, num_envs=num_envs,
                         n_humans=env_cfg["n_humans"] if n_humans is None else n_humans, robot=True, device=device,
                         seed=seed, n_rays=env_cfg["n_rays"], max_range=env_cfg["max_range"], dt=env_cfg["dt"],
                         time_limit=env_cfg["time_limit"], human_kinematics=env_cfg["human_kinematics"],
-                        robot_v_pref=cfg["robot"]["v_pref"], **env_cfg["kwargs"])
+                        robot_v_pref=cfg["robot"]["v_pref"], **env_kwargs)
         env = TransformedEnv(base, ScanStack(self.networks.n_stack, group=_G))
         if self.network == "drl_vo":
             from torchrl_crowd.transforms import KinematicMap
