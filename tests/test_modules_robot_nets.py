@@ -206,6 +206,8 @@ def test_missing_key_and_mismatched_leading_dims():
      (lambda: DMCACritic(n_rays=8, kernels=(5, 5)), "kernel 5 needs at least 5 inputs, but gets 2"),
      (lambda: DMCAActor(channels=(32,)), "one entry per convolution"),
      (lambda: DMCAActor(init_log_std=float("nan")), "init_log_std"),
+     (lambda: DMCAActor(init_log_std=(-1.0, -2.0, -3.0)), r"init_log_std.*\(speed, turn\) pair"),
+     (lambda: DRLVOActor(variant="narrow", init_log_std=(-1.0, float("inf"))), "init_log_std"),
      (lambda: DRLVOActor(n_stack=41), "n_stack must be <= 40"),
      (lambda: DRLVOCritic(variant="wide"), "unknown variant"),
      (lambda: DRLVOActor(norm="batch"), "norm"),
@@ -214,6 +216,26 @@ def test_missing_key_and_mismatched_leading_dims():
 def test_bad_parameters_raise(build, match):
     with pytest.raises(ValueError, match=match):
         build()
+
+
+def test_a_speed_and_turn_pair_of_log_stds_sets_each_action_dims_noise():
+    pair = DMCAActor(n_rays=64, init_log_std=(-1.0, -2.0))
+    _, scale = pair(torch.rand(3, 1, pair.input_dim))
+    assert torch.allclose(scale[..., 0], torch.full((3, 1), math.exp(-1.0)))
+    assert torch.allclose(scale[..., 1], torch.full((3, 1), math.exp(-2.0)))
+    one = DMCAActor(n_rays=64, init_log_std=-2.0)
+    assert torch.equal(one.log_std.detach(), torch.tensor([-2.0, -2.0]))
+    # the recipe's robot.init_speed_log_std sets the speed's alone; unset, init_log_std sets both
+    from pathlib import Path
+
+    from torchrl_crowd.recipes import load_recipe
+    from torchrl_crowd.robots.networks import RobotNetworks
+
+    recipe = Path(__file__).resolve().parent.parent / "recipes" / "robot" / "dmca_sfm_c.yaml"
+    wide_speed = RobotNetworks.from_recipe(load_recipe(recipe, ["env.n_rays=64", "robot.init_speed_log_std=-1.0"]))
+    assert torch.equal(wide_speed.actor_net.log_std.detach(), torch.tensor([-1.0, -2.0]))
+    plain = RobotNetworks.from_recipe(load_recipe(recipe, ["env.n_rays=64"]))
+    assert torch.equal(plain.actor_net.log_std.detach(), torch.tensor([-2.0, -2.0]))
 
 
 def test_wrong_flat_input_size_raises():

@@ -212,6 +212,11 @@ SCHEMA: dict[str, Any] = {
             "(docs/robots.md, the freezing robot); 0 keeps the paper's reward; reward=paper only", minimum=0.0,
         ),
         "init_log_std": Field("float", -0.5, "initial log standard deviation of the Gaussian robot policy"),
+        "init_speed_log_std": Field(
+            "float", None, "initial log standard deviation of the speed command alone (the turn command keeps "
+            "init_log_std): speeds explored widely without the heading random walk of a wide turn noise "
+            "(docs/robots.md); null: init_log_std for both", nullable=True,
+        ),
         "init_from": Field(
             "str", None, "start the robot's networks (actor, critic and sigma) from a robot-zoo name, a robot "
             "run directory or a checkpoint instead of at random (fine-tuning, curricula); the optimizers start fresh "

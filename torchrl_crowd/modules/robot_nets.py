@@ -318,15 +318,17 @@ class _FlatInputNet(nn.Module):
 class _GaussianActor(_FlatInputNet):
     """``tower → MLP(hidden, Tanh) → Linear(2)`` → ``(sigmoid v, tanh ω)``, free log-std."""
 
-    def _build_head(self, tower_dim: int, hidden: Sequence[int], init_log_std: float, device) -> None:
-        if not math.isfinite(init_log_std):
-            raise ValueError(f"{type(self).__name__}: init_log_std must be finite, got {init_log_std}.")
+    def _build_head(self, tower_dim: int, hidden: Sequence[int], init_log_std: float | Sequence[float], device) -> None:
+        values = [init_log_std] if isinstance(init_log_std, (int, float)) else list(init_log_std)
+        if len(values) not in (1, 2) or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in values):
+            raise ValueError(f"{type(self).__name__}: init_log_std must be one finite number or a finite "
+                             f"(speed, turn) pair, got {init_log_std!r}.")
         self.mlp = _tanh_mlp(tower_dim, hidden, device)
         self.mean_head = nn.Linear(hidden[-1] if hidden else tower_dim, 2, device=device)
         # near-zero means at the start: v ≈ 0.5, ω ≈ 0 whatever the input (SB3's action-net gain)
         nn.init.orthogonal_(self.mean_head.weight, gain=0.01)
         nn.init.zeros_(self.mean_head.bias)
-        self.log_std = nn.Parameter(torch.full((2,), float(init_log_std), device=device))
+        self.log_std = nn.Parameter(torch.tensor([float(v) for v in values], device=device).expand(2).clone())
 
     def _loc_rows(self, flat: torch.Tensor) -> torch.Tensor:
         raw = self.mean_head(self.mlp(self.tower(flat)))
@@ -423,9 +425,9 @@ class DMCAActor(_GaussianActor):
         channels, kernels, strides: one entry per Conv1d (paper: (32, 32), (5, 3), (2, 2)).
         fc_dim: width of the FC after the convolutions (paper: 256).
         hidden: width of the FC after the goal/velocity join (paper: 128).
-        init_log_std: initial log standard deviation of both action dims. Default −0.5
-            (σ ≈ 0.61, 60 % of the v interval: broad exploration that the clipped env
-            box still makes useful); public implementations start at 0 (σ = 1).
+        init_log_std: initial log standard deviation of both action dims, or a ``(speed, turn)`` pair
+            of them. Default −0.5 (σ ≈ 0.61, 60 % of the v interval: broad exploration that the
+            clipped env box still makes useful); public implementations start at 0 (σ = 1).
         chunk_rows: rows per chunk of a large batch (see :func:`~torchrl_crowd.modules.row_chunks.map_row_chunks`);
             the output does not depend on it. A ``torch.jit.trace`` runs one unchunked pass: the
             traced net takes any batch size with the traced number of leading dims.
@@ -453,7 +455,7 @@ class DMCAActor(_GaussianActor):
         strides: Sequence[int] = (2, 2),
         fc_dim: int = 256,
         hidden: int = 128,
-        init_log_std: float = -0.5,
+        init_log_std: float | Sequence[float] = -0.5,
         chunk_rows: int | str | None = "auto",
         device: torch.device | str | None = None,
     ) -> None:
@@ -729,7 +731,7 @@ class DRLVOActor(_GaussianActor):
         max_ped_speed: float = 2.0,
         goal_scale: float = 2.0,
         hidden: Sequence[int] = (256,),
-        init_log_std: float = -0.5,
+        init_log_std: float | Sequence[float] = -0.5,
         chunk_rows: int | str | None = "auto",
         device: torch.device | str | None = None,
     ) -> None:

@@ -1,7 +1,7 @@
 """RobotNetworks: every trainable piece of a robot policy a recipe names, in one module (one ``state_dict``)."""
 from __future__ import annotations
 
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import torch
 from torch import nn
@@ -24,7 +24,8 @@ class RobotNetworks(nn.Module):
         n_rays, max_range: the env's scan size and range (m).
         n_stack: scans per input (DMCA 3, DRL-VO 10).
         variant: ``"original"`` widths or ``"narrow"`` (DRL-VO only: a lighter trunk for CPUs).
-        init_log_std: initial log-std of the Gaussian policy.
+        init_log_std: initial log-std of the Gaussian policy: one value for both action dims, or a
+            ``(speed, turn)`` pair.
         device: parameter device.
 
     Attributes:
@@ -36,7 +37,7 @@ class RobotNetworks(nn.Module):
     """
 
     def __init__(self, network: str = "dmca", n_rays: int = 720, max_range: float = 6.0, n_stack: int = 3,
-                 variant: str = "original", init_log_std: float = -0.5, device: Any = None):
+                 variant: str = "original", init_log_std: float | Sequence[float] = -0.5, device: Any = None):
         super().__init__()
         from tensordict.nn import TensorDictModule, TensorDictSequential
 
@@ -76,5 +77,9 @@ class RobotNetworks(nn.Module):
         """Networks of a ``run.learner=robot`` recipe (its ``env``, ``model.n_stack`` and ``robot`` sections)."""
         cfg: Mapping[str, Any] = recipe.to_dict()
         device = torch.device(cfg["run"]["device"] if device is None else device)
-        return cls(cfg["robot"]["network"], cfg["env"]["n_rays"], cfg["env"]["max_range"], cfg["model"]["n_stack"],
-                   cfg["robot"]["variant"], cfg["robot"]["init_log_std"], device)
+        robot = cfg["robot"]
+        log_std = robot["init_log_std"]
+        if robot["init_speed_log_std"] is not None:
+            log_std = (robot["init_speed_log_std"], log_std)
+        return cls(robot["network"], cfg["env"]["n_rays"], cfg["env"]["max_range"], cfg["model"]["n_stack"],
+                   robot["variant"], log_std, device)
