@@ -5,7 +5,10 @@ each cell (scenario, crowd), one batched rollout of ``--envs`` episodes (determi
 actions, env seed 0, each env's first episode, the cell's time limit) and, at the step each episode
 ends: the outcome (goal, collision with a human, collision with a wall, timeout), which walls were
 hit (the nearest wall segment: north / south / east / west of the room's centre) and the robot's mean
-position there, and the mean time of the collisions::
+position there, the mean time of the collisions, and how far the robot strays from the straight line
+between its start and its goal (the largest distance before the episode ends, mean over the episodes
+that reached the goal and over those that timed out: a robot that follows the walls to its goal strays
+by about the room's half-width)::
 
     python benchmarks/robot_collision_breakdown.py dmca/proposed_3c runs/robot/dmca_sfm_c-s1/checkpoints/iter_000060.pt
 
@@ -75,6 +78,24 @@ def classify_endings(rollout, touch: float) -> dict[str, torch.Tensor]:
     return {"outcome": outcome, "step": step, "side": torch.where(on_wall, side, -1), "position": robot[:, 0]}
 
 
+def route_offset(rollout, step: torch.Tensor) -> torch.Tensor:
+    """``[B]`` the robot's largest distance (m) from the straight line between its start and its goal over
+    the steps ``0..step`` of each env's first episode.
+
+    Args:
+        rollout: ``[B, T]`` TensorDict with ``("world", "position" | "goal")`` ``[B, T, A, 2]`` and
+            ``("next", "world", "position")``, the robot the last of the ``A`` agents.
+        step: ``[B]`` index of each episode's ending step (:func:`classify_endings`).
+    """
+    start, goal = rollout["world", "position"][:, 0, -1], rollout["world", "goal"][:, 0, -1]   # [B, 2]
+    path = rollout["next", "world", "position"][:, :, -1]                                      # [B, T, 2]
+    along = goal - start
+    normal = torch.stack((-along[:, 1], along[:, 0]), -1) / along.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    offset = ((path - start.unsqueeze(1)) * normal.unsqueeze(1)).sum(-1).abs()                 # [B, T]
+    inside = torch.arange(path.shape[1]).unsqueeze(0) <= step.unsqueeze(1)
+    return torch.where(inside, offset, torch.zeros_like(offset)).amax(-1)
+
+
 def breakdown(name: str, scenario: str, crowd: str, envs: int, n_humans: int, touch: float) -> dict:
     """Outcome shares and where the collisions happened, for one robot in one cell."""
     from torchrl_crowd.robots import RobotPolicy
@@ -92,6 +113,7 @@ def breakdown(name: str, scenario: str, crowd: str, envs: int, n_humans: int, to
     ending = classify_endings(rollout, touch)
     outcome, step, dt = ending["outcome"], ending["step"].float(), policy.recipe.env.dt
     on_wall, on_human = outcome == WALL, outcome == HUMAN
+    offset = route_offset(rollout, ending["step"])
     counts = torch.bincount(ending["side"][on_wall], minlength=len(SIDES)).tolist()
     return {
         "robot": name, "cell": f"{scenario}:{crowd}", "episodes": envs,
@@ -101,11 +123,17 @@ def breakdown(name: str, scenario: str, crowd: str, envs: int, n_humans: int, to
         "walls_hit": " ".join(f"{side} {count}" for side, count in zip(SIDES, counts) if count),
         "wall_time_s": float((step[on_wall].mean() + 1) * dt) if bool(on_wall.any()) else float("nan"),
         "human_time_s": float((step[on_human].mean() + 1) * dt) if bool(on_human.any()) else float("nan"),
+        **{f"offset_{key}_m": float(offset[outcome == code].mean()) if bool((outcome == code).any()) else float("nan")
+           for key, code in (("goal", GOAL), ("timeout", TIMEOUT))},
     }
 
 
 def _seconds(value: float) -> str:
     return "–" if value != value else f"{value:.1f}"
+
+
+def _metres(value: float) -> str:
+    return "–" if value != value else f"{value:.2f}"
 
 
 def main() -> None:
@@ -125,14 +153,15 @@ def main() -> None:
         cells.append((scenario, crowd))
     print("robot | cell | goal | human collision | wall collision | timeout | walls hit (episodes) | "
           "mean wall-hit position (x, y) [m] | "
-          "mean time of wall / human hits [s]")
-    print("---|---|---|---|---|---|---|---|---")
+          "mean time of wall / human hits [s] | off the start-goal line, goal / timeout episodes [m]")
+    print("---|---|---|---|---|---|---|---|---|---")
     for name in args.robots:
         for scenario, crowd in cells:
             r = breakdown(name, scenario, crowd, args.envs, args.n_humans, args.touch)
             where = "–" if r["wall_xy"] is None else f"({r['wall_xy'][0]:+.2f}, {r['wall_xy'][1]:+.2f})"
             print(f"{r['robot']} | {r['cell']} | {r['goal']:.2f} | {r['human']:.2f} | {r['wall']:.2f} | "
-                  f"{r['timeout']:.2f} | {r['walls_hit'] or '–'} | {where} | {_seconds(r['wall_time_s'])} / {_seconds(r['human_time_s'])}",
+                  f"{r['timeout']:.2f} | {r['walls_hit'] or '–'} | {where} | {_seconds(r['wall_time_s'])} / {_seconds(r['human_time_s'])} | "
+                  f"{_metres(r['offset_goal_m'])} / {_metres(r['offset_timeout_m'])}",
                   flush=True)
 
 

@@ -203,3 +203,10 @@ def test_collision_breakdown_tells_walls_from_humans():
     assert ending["step"].tolist() == [1, 2, 1, T - 1]
     assert ending["side"].tolist() == [-1, -1, probe.SIDES.index("W"), -1]
     assert torch.allclose(ending["position"][2], torch.tensor([-half + 0.3, -2.8]))
+    # the largest distance from the start-goal line, up to each ending: a robot that went 3 m west and back
+    start, goal = torch.tensor([0.0, -3.0]), torch.tensor([0.0, 3.0])
+    path = torch.tensor([[0.0, -2.0], [-3.0, 0.0], [0.0, 2.0]]).expand(B, T, 2)
+    rollout["world"] = TensorDict({"position": start.expand(B, T, 1, 2), "goal": goal.expand(B, T, 1, 2)}, [B, T])
+    rollout["next", "world", "position"] = path.unsqueeze(2)
+    offset = probe.route_offset(rollout, torch.tensor([0, 1, 2, 2]))
+    assert torch.allclose(offset, torch.tensor([0.0, 3.0, 3.0, 3.0]))
