@@ -38,7 +38,10 @@ def test_robot_learns_to_reach_its_goal(tmp_path):
     recipe = load_recipe(ROBOT_RECIPES / "dmca_sfm_c.yaml", TINY_ROBOT + [
         "env.num_envs=16", "collector.rollout_steps=32", "collector.total_frames=60000", "optim.actor_lr=1e-3",
         "optim.critic_lr=1e-3", "checkpoint.every=50", "logging.success_window=3",
-        "robot.init_log_std=-0.5",  # wide noise: the untrained robot rarely arrives, the trained one must
+        # noise wide enough that the untrained robot rarely arrives (success 0.06-0.33 over its first iterations),
+        # narrow enough that it does not learn to stand still: sigma = 0.37 learned in each of seeds 0-3 (final
+        # success 0.85-0.97); sigma = 0.61 froze seeds 0 and 2 on one machine and not on another
+        "robot.init_log_std=-1.0",
         # without a time cost this tiny run can learn to keep away until the time limit (the freezing robot,
         # docs/robots.md) from a one-ulp change of the collision distances; with it, getting through pays
         "robot.time_penalty=0.5",

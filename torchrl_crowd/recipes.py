@@ -220,7 +220,7 @@ SCHEMA: dict[str, Any] = {
         "init_from": Field(
             "str", None, "start the robot's networks (actor, critic and sigma) from a robot-zoo name, a robot "
             "run directory or a checkpoint instead of at random (fine-tuning, curricula); the optimizers start fresh "
-            "and init_log_std is ignored; the network, variant, n_rays, max_range and n_stack must match",
+            "and init_log_std / init_speed_log_std are ignored; the network, variant, n_rays, max_range and n_stack must match",
             nullable=True,
         ),
         "v_pref": Field("float", 1.0, "the robot's preferred (maximum) speed in m/s", minimum=0.0, exclusive_minimum=True),
