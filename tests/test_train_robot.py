@@ -40,7 +40,7 @@ def test_robot_learns_to_reach_its_goal(tmp_path):
         "optim.critic_lr=1e-3", "checkpoint.every=50", "logging.success_window=3",
         # noise wide enough that the untrained robot rarely arrives (success 0.06-0.33 over its first iterations),
         # narrow enough that it does not learn to stand still: sigma = 0.37 learned in each of seeds 0-3 (final
-        # success 0.85-0.97); sigma = 0.61 froze seeds 0 and 2 on one machine and not on another
+        # success 0.85-0.97); sigma = 0.61 froze the default seed on one machine and not on another
         "robot.init_log_std=-1.0",
         # without a time cost this tiny run can learn to keep away until the time limit (the freezing robot,
         # docs/robots.md) from a one-ulp change of the collision distances; with it, getting through pays
