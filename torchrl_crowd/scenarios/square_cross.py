@@ -65,6 +65,7 @@ class SquareCross(Scenario):
         self._robot_blocked[2, 0] = True
         self._robot_start = (-hx, -hy)
         self._robot_goals = torch.tensor([(hx, hy), (0.0, hy + 0.5 * inset - 0.05)])
+        self._goal_line = (hx, hy)  # robot_goals="line": x in [-hx, hx] at y = hy
         self.max_humans = 12 - 3  # with the robot three slots are blocked
 
     def capacity(self, robot: bool) -> int:
@@ -105,7 +106,7 @@ class SquareCross(Scenario):
             r_start = torch.tensor(self._robot_start, device=device).expand(num_envs, 1, 2)
             r_start = r_start + uniform(generator, (num_envs, 1, 2), -noise, noise, device)
             if self.robot_goals == "line":
-                hx, hy = self.extent[0] - self.inset, self.extent[1] - self.inset
+                hx, hy = self._goal_line
                 r_goal = torch.stack((uniform(generator, (num_envs, 1), -hx, hx, device),
                                       torch.full((num_envs, 1), hy, device=device)), dim=-1)
             else:
