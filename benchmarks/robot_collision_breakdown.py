@@ -128,12 +128,9 @@ def breakdown(name: str, scenario: str, crowd: str, envs: int, n_humans: int, to
     }
 
 
-def _seconds(value: float) -> str:
-    return "–" if value != value else f"{value:.1f}"
-
-
-def _metres(value: float) -> str:
-    return "–" if value != value else f"{value:.2f}"
+def _number(value: float, digits: int) -> str:
+    """``value`` to ``digits`` decimals, a dash for NaN (no such episode)."""
+    return "–" if value != value else f"{value:.{digits}f}"
 
 
 def main() -> None:
@@ -160,8 +157,8 @@ def main() -> None:
             r = breakdown(name, scenario, crowd, args.envs, args.n_humans, args.touch)
             where = "–" if r["wall_xy"] is None else f"({r['wall_xy'][0]:+.2f}, {r['wall_xy'][1]:+.2f})"
             print(f"{r['robot']} | {r['cell']} | {r['goal']:.2f} | {r['human']:.2f} | {r['wall']:.2f} | "
-                  f"{r['timeout']:.2f} | {r['walls_hit'] or '–'} | {where} | {_seconds(r['wall_time_s'])} / {_seconds(r['human_time_s'])} | "
-                  f"{_metres(r['offset_goal_m'])} / {_metres(r['offset_timeout_m'])}",
+                  f"{r['timeout']:.2f} | {r['walls_hit'] or '–'} | {where} | {_number(r['wall_time_s'], 1)} / {_number(r['human_time_s'], 1)} | "
+                  f"{_number(r['offset_goal_m'], 2)} / {_number(r['offset_timeout_m'], 2)}",
                   flush=True)
 
 
