@@ -12,6 +12,12 @@ by about the room's half-width)::
 
     python benchmarks/robot_collision_breakdown.py dmca/proposed_3c runs/robot/dmca_sfm_c-s1/checkpoints/iter_000060.pt
 
+A robot named ``untrained:RECIPE`` is that recipe's networks before training
+(``RobotPolicy.untrained``): it drives straight ahead at half speed, or turns towards its goal with
+``robot.goal_steer`` > 0 — the reference a trained robot must beat::
+
+    python benchmarks/robot_collision_breakdown.py untrained:recipes/robot/dmca_sfm_c.yaml
+
 The default cells are Table II's three circle_cross ones with CrowdNav's south start
 (``--cells`` takes ``scenario:crowd`` pairs, e.g. ``square_cross:sfm_c``). A collision is put on
 the wall when the robot's disc is within ``--touch`` m of a wall and farther from every human, on
@@ -135,7 +141,7 @@ def _number(value: float, digits: int) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("robots", nargs="+", help="robot zoo names (e.g. dmca/sfm_c) or checkpoint paths")
+    parser.add_argument("robots", nargs="+", help="robot zoo names (e.g. dmca/sfm_c), checkpoint paths or untrained:RECIPE")
     parser.add_argument("--cells", nargs="+", default=list(CELLS), help="scenario:crowd pairs")
     parser.add_argument("--envs", type=int, default=100, help="episodes per robot and cell")
     parser.add_argument("--n-humans", type=int, default=4)

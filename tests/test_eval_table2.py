@@ -277,3 +277,13 @@ def test_a_scenario_beyond_its_capacity_is_refused_before_anything_runs():
               "scenarios": [{"name": "or", "scenario": "open_room", "crowd": "sfm_a", "n_humans": 4}]}
     with pytest.raises(RecipeError, match=r"scenarios\[0\].n_humans: .*at most 3 humans"):
         validate_table2_recipe(recipe)
+
+
+def test_an_untrained_reference_is_a_robot_name_resolved_from_the_project_root(tmp_path):
+    from torchrl_crowd.eval.table2 import _resolve_source
+
+    source = _resolve_source(ROOT, "untrained:recipes/robot/dmca_sfm_c_steer.yaml")
+    assert source == f"untrained:{ROOT / 'recipes/robot/dmca_sfm_c_steer.yaml'}"
+    result = evaluate_robots({"untrained": source}, SCENARIOS[:1], episodes=10, num_envs=10, seed=SEED, progress=None)
+    (summary,) = result.robots["untrained"].summaries["sc_sfm_a"]
+    assert summary.episodes == 10 and 0.0 <= summary.success_rate <= 1.0

@@ -211,7 +211,12 @@ def test_missing_key_and_mismatched_leading_dims():
      (lambda: DRLVOActor(n_stack=41), "n_stack must be <= 40"),
      (lambda: DRLVOCritic(variant="wide"), "unknown variant"),
      (lambda: DRLVOActor(norm="batch"), "norm"),
-     (lambda: DRLVOActor(blocks=(1, 1)), "3 stages")],
+     (lambda: DRLVOActor(blocks=(1, 1)), "3 stages"),
+     (lambda: DMCAActor(n_rays=64, goal_steer=-1.0), "goal_steer must be a finite gain >= 0"),
+     (lambda: DMCAActor(n_rays=64, goal_steer=float("nan")), "goal_steer"),
+     (lambda: DRLVOActor(variant="narrow", goal_steer=True), "goal_steer"),
+     (lambda: DMCAActor(n_rays=64, init_speed=1.0), r"init_speed must be a normalized speed in \(0, 1\)"),
+     (lambda: DMCAActor(n_rays=64, init_speed=0.0), "init_speed")],
 )
 def test_bad_parameters_raise(build, match):
     with pytest.raises(ValueError, match=match):
@@ -236,6 +241,54 @@ def test_a_speed_and_turn_pair_of_log_stds_sets_each_action_dims_noise():
     assert torch.equal(wide_speed.actor_net.log_std.detach(), torch.tensor([-1.0, -2.0]))
     plain = RobotNetworks.from_recipe(load_recipe(recipe, ["env.n_rays=64"]))
     assert torch.equal(plain.actor_net.log_std.detach(), torch.tensor([-2.0, -2.0]))
+
+
+def _learned_term_at_zero(actor):
+    torch.nn.init.zeros_(actor.mean_head.weight)
+    return actor
+
+
+def test_the_steering_prior_turns_towards_the_goal_bearing_and_is_off_by_default():
+    heading = torch.linspace(-3.0, 3.0, 7)
+    state = torch.stack((torch.full_like(heading, 4.0), heading, *torch.zeros(4, 7)), dim=-1)[:, None]  # [7, 1, 6]
+    scans = torch.rand(7, 1, 3, 80) * 6
+    for network, build in (("dmca", lambda k: DMCAActor(n_rays=80, goal_steer=k)),
+                           ("drl_vo", lambda k: DRLVOActor(n_stack=3, goal_steer=k, **TINY))):
+        inputs = RobotInputs(network, n_stack=3, n_rays=80)
+        kmap = torch.randn(7, 1, 2, 80, 80) if network == "drl_vo" else None
+        flat = inputs.pack(scans, state, kmap)
+        steered = _learned_term_at_zero(build(1.5))
+        loc, _ = steered(flat)
+        # the prior alone: tanh(k·h_g) for the turn (+ = towards a goal on the left), the speed untouched
+        assert torch.allclose(loc[..., 1], torch.tanh(1.5 * heading)[:, None], atol=1e-6), network
+        assert torch.allclose(loc[..., 0], torch.full((7, 1), 0.5)), network
+        plain = _learned_term_at_zero(build(0.0))
+        assert torch.equal(plain(flat)[0][..., 1], torch.zeros(7, 1)), network
+    # the recipe field reaches the actor; recipes without it keep the papers' head
+    from pathlib import Path
+
+    from torchrl_crowd.recipes import load_recipe
+    from torchrl_crowd.robots.networks import RobotNetworks
+
+    recipes = Path(__file__).resolve().parent.parent / "recipes" / "robot"
+    assert RobotNetworks.from_recipe(load_recipe(recipes / "dmca_sfm_c_steer.yaml", ["env.n_rays=64"])).actor_net.goal_steer == 1.0
+    assert RobotNetworks.from_recipe(load_recipe(recipes / "dmca_sfm_c.yaml", ["env.n_rays=64"])).actor_net.goal_steer == 0.0
+
+
+def test_init_speed_sets_the_untrained_actors_speed_whatever_the_input():
+    flat = torch.rand(32, 1, DMCAActor(n_rays=80).input_dim) * 6
+    fast, _ = DMCAActor(n_rays=80, init_speed=0.8)(flat)
+    assert torch.allclose(fast[..., 0], torch.full((32, 1), 0.8), atol=0.02)
+    default, _ = DMCAActor(n_rays=80)(flat)
+    assert torch.allclose(default[..., 0], torch.full((32, 1), 0.5), atol=0.02)
+    from pathlib import Path
+
+    from torchrl_crowd.recipes import load_recipe
+    from torchrl_crowd.robots.networks import RobotNetworks
+
+    recipe = Path(__file__).resolve().parent.parent / "recipes" / "robot" / "dmca_sfm_c.yaml"
+    nets = RobotNetworks.from_recipe(load_recipe(recipe, ["env.n_rays=64", "robot.init_speed=0.8"]))
+    assert nets.actor_net.mean_head.bias[0].item() == pytest.approx(math.log(0.8 / 0.2))
 
 
 def test_wrong_flat_input_size_raises():

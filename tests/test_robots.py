@@ -157,6 +157,27 @@ def test_a_robot_env_runs_among_the_shipped_spdiff_crowd():
     assert rollout["next", "robot", "reward"].isfinite().all()
 
 
+def test_an_untrained_robot_with_the_steering_prior_turns_round_to_its_goal():
+    """Position level: started facing up to 90° away from its goal, the prior alone brings the robot there."""
+    import math
+
+    from torchrl_crowd.robots.networks import RobotNetworks
+    from torchrl_crowd.scenarios import HeadingJitter, get
+
+    outcomes = {}
+    for gain in (0.0, 1.0):
+        recipe = load_recipe(RECIPE, ["env.n_rays=64", f"robot.goal_steer={gain}"])
+        torch.manual_seed(0)
+        policy = RobotPolicy(RobotNetworks.from_recipe(recipe), recipe)
+        env = make_robot_env(HeadingJitter(get("square_cross"), math.pi / 2, agents="robot"), "orca", n_humans=1,
+                             num_envs=16, n_rays=64, seed=0)
+        with torch.no_grad():
+            rollout = env.rollout(200, policy, break_when_any_done=False)
+        reached = rollout["next", "robot", "info", "reached_goal"][..., 0, 0].any(-1)
+        outcomes[gain] = float(reached.float().mean())
+    assert outcomes[1.0] >= 0.8 and outcomes[1.0] >= outcomes[0.0] + 0.3, outcomes
+
+
 def test_goal_sensitivity_probe_measures_the_turn_response_to_the_goal_direction(robot_run):
     probe = load_script("benchmarks/robot_goal_sensitivity.py")
     trained = RobotPolicy.load(robot_run)
@@ -210,3 +231,19 @@ def test_collision_breakdown_tells_walls_from_humans():
     rollout["next", "world", "position"] = path.unsqueeze(2)
     offset = probe.route_offset(rollout, torch.tensor([0, 1, 2, 2]))
     assert torch.allclose(offset, torch.tensor([0.0, 3.0, 3.0, 3.0]))
+
+
+def test_an_untrained_robot_loads_by_name_the_same_each_time_and_refuses_a_crowd_recipe():
+    steer = Path(__file__).resolve().parent.parent / "recipes" / "robot" / "dmca_sfm_c_steer.yaml"
+    torch.manual_seed(123)
+    policy = RobotPolicy.load(f"untrained:{steer}")
+    after = torch.rand(1)
+    assert policy.networks.actor_net.goal_steer == 1.0 and policy.recipe.run.name == "dmca_sfm_c_steer"
+    again = RobotPolicy.untrained(steer)
+    assert all(torch.equal(a, b) for a, b in zip(policy.networks.state_dict().values(), again.networks.state_dict().values()))
+    # the caller's random stream is left where it was: its next draw is the one it would have made
+    torch.manual_seed(123)
+    assert torch.equal(after, torch.rand(1))
+    crowd = Path(__file__).resolve().parent.parent / "recipes" / "crowd" / "smoke.yaml"
+    with pytest.raises(ValueError, match="trains the 'humans' group"):
+        RobotPolicy.load(f"untrained:{crowd}")

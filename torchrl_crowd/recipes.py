@@ -217,6 +217,16 @@ SCHEMA: dict[str, Any] = {
             "init_log_std): speeds explored widely without the heading random walk of a wide turn noise "
             "(docs/robots.md); null: init_log_std for both", nullable=True,
         ),
+        "init_speed": Field(
+            "float", None, "normalized speed the untrained robot commands (the speed output's bias at its logit; "
+            "not in DMCA or DRL-VO): null keeps 0.5, the sigmoid of the near-zero initial output (docs/robots.md); "
+            "ignored with init_from", nullable=True, minimum=0.0, maximum=1.0, exclusive_minimum=True,
+        ),
+        "goal_steer": Field(
+            "float", 0.0, "gain k of a steering prior in the actor, not in DMCA or DRL-VO: mean turn "
+            "tanh(raw + k*h_g), h_g the goal's bearing (rad), so the untrained robot turns towards its goal and "
+            "learns the departures from it (docs/robots.md); 0 keeps the papers' head", minimum=0.0,
+        ),
         "init_from": Field(
             "str", None, "start the robot's networks (actor, critic and sigma) from a robot-zoo name, a robot "
             "run directory or a checkpoint instead of at random (fine-tuning, curricula); the optimizers start fresh "

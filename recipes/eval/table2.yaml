@@ -17,7 +17,8 @@ sample: false                  # robots act with their Gaussian's mean
 missing: skip                  # a robot or crowd not trained / exported yet: one-line skip (error: stop)
 
 # label -> robot-zoo name (torchrl_crowd/robot_zoo/<network>/<crowd>.pt), run directory or checkpoint,
-# or a list of them (one per training seed: reported as mean ± std across seeds)
+# or a list of them (one per training seed: reported as mean ± std across seeds);
+# untrained:RECIPE is a robot recipe's networks before training (the reference a trained robot must beat)
 robots:
   dmca_proposed_3c: dmca/proposed_3c
   dmca_ccp: dmca/ccp

@@ -779,6 +779,10 @@ def load_table2_recipe(path: str | os.PathLike, overrides: Sequence[str] = ()) -
 
 
 def _resolve_source(root: Path, source: str) -> str:
+    from torchrl_crowd.robots.policy import UNTRAINED
+
+    if source.startswith(UNTRAINED):  # a robot recipe's networks before training: the recipe path is resolved
+        return UNTRAINED + _resolve_source(root, source[len(UNTRAINED):])
     candidate = Path(source).expanduser()
     candidate = candidate if candidate.is_absolute() else root / candidate
     return str(candidate) if candidate.exists() else source

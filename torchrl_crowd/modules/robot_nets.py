@@ -318,21 +318,43 @@ class _FlatInputNet(nn.Module):
 class _GaussianActor(_FlatInputNet):
     """``tower → MLP(hidden, Tanh) → Linear(2)`` → ``(sigmoid v, tanh ω)``, free log-std."""
 
-    def _build_head(self, tower_dim: int, hidden: Sequence[int], init_log_std: float | Sequence[float], device) -> None:
+    def _build_head(self, tower_dim: int, hidden: Sequence[int], init_log_std: float | Sequence[float],
+                    goal_steer: float, init_speed: float | None, device) -> None:
         values = [init_log_std] if isinstance(init_log_std, (int, float)) else list(init_log_std)
         if len(values) not in (1, 2) or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in values):
             raise ValueError(f"{type(self).__name__}: init_log_std must be one finite number or a finite "
                              f"(speed, turn) pair, got {init_log_std!r}.")
+        if isinstance(goal_steer, bool) or not isinstance(goal_steer, (int, float)) or not (
+                math.isfinite(goal_steer) and goal_steer >= 0):
+            raise ValueError(f"{type(self).__name__}: goal_steer must be a finite gain >= 0 (0: no steering prior), "
+                             f"got {goal_steer!r}.")
+        self.goal_steer = float(goal_steer)
+        if init_speed is not None and (isinstance(init_speed, bool) or not isinstance(init_speed, (int, float))
+                                       or not 0.0 < init_speed < 1.0):
+            raise ValueError(f"{type(self).__name__}: init_speed must be a normalized speed in (0, 1) (None: 0.5), "
+                             f"got {init_speed!r}.")
         self.mlp = _tanh_mlp(tower_dim, hidden, device)
         self.mean_head = nn.Linear(hidden[-1] if hidden else tower_dim, 2, device=device)
         # near-zero means at the start: v ≈ 0.5, ω ≈ 0 whatever the input (SB3's action-net gain)
         nn.init.orthogonal_(self.mean_head.weight, gain=0.01)
         nn.init.zeros_(self.mean_head.bias)
+        if init_speed is not None:  # the speed's bias at logit(init_speed): v ≈ init_speed whatever the input
+            with torch.no_grad():
+                self.mean_head.bias[0] = math.log(init_speed / (1.0 - init_speed))
         self.log_std = nn.Parameter(torch.tensor([float(v) for v in values], device=device).expand(2).clone())
+
+    def _goal_heading(self, flat: torch.Tensor) -> torch.Tensor:
+        """``[N, D]`` flat input → ``[N, 1]`` bearing of the goal in the robot frame (rad, + = left)."""
+        raise NotImplementedError
 
     def _loc_rows(self, flat: torch.Tensor) -> torch.Tensor:
         raw = self.mean_head(self.mlp(self.tower(flat)))
-        return torch.cat((torch.sigmoid(raw[:, 0:1]), torch.tanh(raw[:, 1:2])), dim=-1)
+        turn = raw[:, 1:2]
+        if self.goal_steer:
+            # steering prior: with the learned term at zero the mean turn is tanh(k·h_g), a pure-pursuit
+            # controller towards the goal; the network learns the departures from it
+            turn = turn + self.goal_steer * self._goal_heading(flat)
+        return torch.cat((torch.sigmoid(raw[:, 0:1]), torch.tanh(turn)), dim=-1)
 
     def forward(self, inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         loc = self._rows(inputs, self._loc_rows)
@@ -428,6 +450,13 @@ class DMCAActor(_GaussianActor):
         init_log_std: initial log standard deviation of both action dims, or a ``(speed, turn)`` pair
             of them. Default −0.5 (σ ≈ 0.61, 60 % of the v interval: broad exploration that the
             clipped env box still makes useful); public implementations start at 0 (σ = 1).
+        goal_steer: gain k of a steering prior, not in DMCA: the mean turn becomes ``tanh(raw_ω + k·h_g)``
+            (h_g the goal's bearing in the robot frame, rad), so an untrained actor turns towards its goal
+            like a pure-pursuit controller and training learns the departures from it. 0 (default): DMCA's
+            head, ``tanh(raw_ω)``.
+        init_speed: the normalized speed the untrained actor commands, v ≈ ``init_speed`` whatever the input
+            (the speed output's bias starts at its logit). None (default): 0.5, the sigmoid of the near-zero
+            initial output.
         chunk_rows: rows per chunk of a large batch (see :func:`~torchrl_crowd.modules.row_chunks.map_row_chunks`);
             the output does not depend on it. A ``torch.jit.trace`` runs one unchunked pass: the
             traced net takes any batch size with the traced number of leading dims.
@@ -456,6 +485,8 @@ class DMCAActor(_GaussianActor):
         fc_dim: int = 256,
         hidden: int = 128,
         init_log_std: float | Sequence[float] = -0.5,
+        goal_steer: float = 0.0,
+        init_speed: float | None = None,
         chunk_rows: int | str | None = "auto",
         device: torch.device | str | None = None,
     ) -> None:
@@ -464,7 +495,11 @@ class DMCAActor(_GaussianActor):
         self.tower = _DMCATower(n_rays, n_stack, max_range, channels, kernels, strides, fc_dim, hidden, device, "DMCAActor")
         self.layout = self.tower.layout
         self.input_dim = sum(math.prod(s) for s in self.layout.values())
-        self._build_head(self.tower.out_dim, (), init_log_std, device)
+        self._heading_column = math.prod(self.layout["scan_stack"]) + 1
+        self._build_head(self.tower.out_dim, (), init_log_std, goal_steer, init_speed, device)
+
+    def _goal_heading(self, flat: torch.Tensor) -> torch.Tensor:
+        return flat[:, self._heading_column : self._heading_column + 1]
 
 
 class DMCACritic(_ValueCritic):
@@ -688,6 +723,8 @@ class DRLVOActor(_GaussianActor):
         device: parameter device.
         hidden: policy MLP widths after the FC (reference: (256,)).
         init_log_std: initial log standard deviation (see :class:`DMCAActor`).
+        goal_steer: steering-prior gain on the sub-goal's bearing (see :class:`DMCAActor`; 0: none).
+        init_speed: the untrained actor's normalized speed (see :class:`DMCAActor`; None: 0.5).
 
     Shapes:
         ``forward(inputs [..., input_dim])`` → ``(loc [..., 2], scale [..., 2])``,
@@ -732,6 +769,8 @@ class DRLVOActor(_GaussianActor):
         goal_scale: float = 2.0,
         hidden: Sequence[int] = (256,),
         init_log_std: float | Sequence[float] = -0.5,
+        goal_steer: float = 0.0,
+        init_speed: float | None = None,
         chunk_rows: int | str | None = "auto",
         device: torch.device | str | None = None,
     ) -> None:
@@ -742,7 +781,11 @@ class DRLVOActor(_GaussianActor):
                                  fc_dim, max_ped_speed, goal_scale, device, "DRLVOActor")
         self.layout = self.tower.layout
         self.input_dim = sum(math.prod(s) for s in self.layout.values())
-        self._build_head(self.tower.out_dim, hidden, init_log_std, device)
+        self._build_head(self.tower.out_dim, hidden, init_log_std, goal_steer, init_speed, device)
+
+    def _goal_heading(self, flat: torch.Tensor) -> torch.Tensor:
+        subgoal = flat[:, -2:]
+        return torch.atan2(subgoal[:, 1:2], subgoal[:, 0:1])
 
 
 class DRLVOCritic(_ValueCritic):

@@ -26,6 +26,9 @@ class RobotNetworks(nn.Module):
         variant: ``"original"`` widths or ``"narrow"`` (DRL-VO only: a lighter trunk for CPUs).
         init_log_std: initial log-std of the Gaussian policy: one value for both action dims, or a
             ``(speed, turn)`` pair.
+        goal_steer: gain of the actor's steering prior towards the goal (0: none; see
+            :class:`~torchrl_crowd.modules.DMCAActor`).
+        init_speed: normalized speed the untrained actor commands (None: 0.5).
         device: parameter device.
 
     Attributes:
@@ -37,7 +40,8 @@ class RobotNetworks(nn.Module):
     """
 
     def __init__(self, network: str = "dmca", n_rays: int = 720, max_range: float = 6.0, n_stack: int = 3,
-                 variant: str = "original", init_log_std: float | Sequence[float] = -0.5, device: Any = None):
+                 variant: str = "original", init_log_std: float | Sequence[float] = -0.5, device: Any = None,
+                 goal_steer: float = 0.0, init_speed: float | None = None):
         super().__init__()
         from tensordict.nn import TensorDictModule, TensorDictSequential
 
@@ -56,11 +60,13 @@ class RobotNetworks(nn.Module):
         self.inputs = RobotInputs(network=network, n_stack=n_stack, n_rays=n_rays, max_range=max_range, group=_G)
         if network == "dmca":
             self.actor_net = DMCAActor(n_rays=n_rays, n_stack=n_stack, max_range=max_range,
-                                       init_log_std=init_log_std, device=device)
+                                       init_log_std=init_log_std, goal_steer=goal_steer,
+                                       init_speed=init_speed, device=device)
             self.critic_net = DMCACritic(n_rays=n_rays, n_stack=n_stack, max_range=max_range, device=device)
         else:
             self.actor_net = DRLVOActor(variant=variant, n_stack=n_stack, max_range=max_range,
-                                        init_log_std=init_log_std, device=device)
+                                        init_log_std=init_log_std, goal_steer=goal_steer,
+                                        init_speed=init_speed, device=device)
             self.critic_net = DRLVOCritic(variant=variant, n_stack=n_stack, max_range=max_range, device=device)
         self.actor = make_robot_actor(self.actor_net, group=_G)
         self.critic = TensorDictModule(self.critic_net, in_keys=[(_G, "feature")],
@@ -82,4 +88,4 @@ class RobotNetworks(nn.Module):
         if robot["init_speed_log_std"] is not None:
             log_std = (robot["init_speed_log_std"], log_std)
         return cls(robot["network"], cfg["env"]["n_rays"], cfg["env"]["max_range"], cfg["model"]["n_stack"],
-                   robot["variant"], log_std, device)
+                   robot["variant"], log_std, device, goal_steer=robot["goal_steer"], init_speed=robot["init_speed"])

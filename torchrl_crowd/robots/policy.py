@@ -19,6 +19,8 @@ __all__ = ["RobotPolicy", "ROBOT_ZOO", "list_robot_zoo", "initialize_from"]
 
 #: where shipped robot policies live: ``ROBOT_ZOO/<network>/<crowd>.pt`` + ``.json`` card
 ROBOT_ZOO = Path(__file__).resolve().parent.parent / "robot_zoo"
+#: prefix of a robot name that means a recipe's networks before training (:meth:`RobotPolicy.untrained`)
+UNTRAINED = "untrained:"
 _G = "robot"
 
 
@@ -54,16 +56,46 @@ class RobotPolicy(TensorDictModuleBase):
     def load(cls, name_or_path: str | os.PathLike, device: Any = "cpu", sample: bool = False) -> "RobotPolicy":
         """A robot policy from a robot-zoo name (``"dmca/sfm_c"``), a run directory or a checkpoint file.
 
+        ``"untrained:RECIPE"`` gives :meth:`untrained` of that robot recipe: the reference every
+        trained robot must beat, by name wherever a robot is named (Table II, the benchmarks).
+
         Raises:
             FileNotFoundError: nothing found (the message lists the robot zoo).
             ValueError: the checkpoint trained the crowd, not a robot.
         """
         from torchrl_crowd.robots.networks import RobotNetworks
 
+        if str(name_or_path).startswith(UNTRAINED):
+            return cls.untrained(str(name_or_path)[len(UNTRAINED):], device=device, sample=sample)
         recipe, weights = _read_robot_checkpoint(name_or_path, device, "RobotPolicy.load")
         networks = RobotNetworks.from_recipe(recipe, device=device)
         networks.load_state_dict(weights)
         return cls(networks, recipe, sample=sample)
+
+    @classmethod
+    def untrained(cls, recipe: str | os.PathLike, device: Any = "cpu", sample: bool = False, seed: int = 0) -> "RobotPolicy":
+        """A robot recipe's networks as training starts them (drawn under torch seed ``seed``), before any update.
+
+        The initial mean head is near zero, so with deterministic actions this robot drives straight ahead at
+        half its preferred speed, or turns towards its goal when the recipe sets ``robot.goal_steer`` > 0.
+
+        Raises:
+            ValueError: the recipe trains the crowd (``run.learner`` is not ``robot``).
+        """
+        from torchrl_crowd.recipes import load_recipe
+        from torchrl_crowd.robots.networks import RobotNetworks
+
+        loaded = load_recipe(recipe)
+        if loaded.run.learner != "robot":
+            raise ValueError(f"RobotPolicy.untrained: {str(recipe)!r} trains the {loaded.run.learner!r} group. Fix: name "
+                             "a robot recipe (run.learner: robot), e.g. untrained:recipes/robot/dmca_sfm_c.yaml.")
+        rng_state = torch.random.get_rng_state()
+        try:
+            torch.manual_seed(seed)
+            networks = RobotNetworks.from_recipe(loaded, device=device)
+        finally:
+            torch.random.set_rng_state(rng_state)
+        return cls(networks, loaded, sample=sample)
 
     @staticmethod
     def _find(name_or_path) -> Path:

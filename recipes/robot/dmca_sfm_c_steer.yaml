@@ -1,0 +1,8 @@
+# DMCA among SFM-C humans with the steering prior of dmca_proposed_3c_steer.yaml: its equal-settings
+# baseline for Table II's Proposed-vs-SFM-C test.
+#   torchrl-crowd train recipes/robot/dmca_sfm_c_steer.yaml run.seed=S run.max_iterations=60
+base: dmca_sfm_c.yaml
+run:
+  name: dmca_sfm_c_steer
+robot:
+  goal_steer: 1.0
