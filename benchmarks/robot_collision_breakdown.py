@@ -8,7 +8,9 @@ hit (the nearest wall segment: north / south / east / west of the room's centre)
 position there, the mean time of the collisions, and how far the robot strays from the straight line
 between its start and its goal (the largest distance before the episode ends, mean over the episodes
 that reached the goal and over those that timed out: a robot that follows the walls to its goal strays
-by about the room's half-width)::
+by about the room's half-width), and, for the collisions with a human, who closed in (the robot's and
+the human's speed towards each other at the collision, and the share of those collisions where the
+human's was the larger)::
 
     python benchmarks/robot_collision_breakdown.py dmca/proposed_3c runs/robot/dmca_sfm_c-s1/checkpoints/iter_000060.pt
 
@@ -84,6 +86,35 @@ def classify_endings(rollout, touch: float) -> dict[str, torch.Tensor]:
     return {"outcome": outcome, "step": step, "side": torch.where(on_wall, side, -1), "position": robot[:, 0]}
 
 
+def closing_speeds(rollout, step: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Who closed in: at each ending step, the speeds (m/s) at which the robot and its nearest human moved
+    towards each other.
+
+    With ``n`` the unit vector from the robot to the nearest human (gap between the discs),
+    ``robot = v_robot · n`` and ``human = -v_human · n``; a human that walked into a standing robot gives
+    ``robot ≈ 0, human > 0``.
+
+    Args:
+        rollout: ``[B, T]`` TensorDict with ``("next", "world", "position" | "velocity")`` ``[B, T, A, 2]`` and
+            ``("next", "world", "radius")`` ``[B, T, A]``, the robot the last of the ``A`` agents.
+        step: ``[B]`` index of each episode's ending step (:func:`classify_endings`).
+
+    Returns:
+        ``(robot, human)``, each ``[B]``.
+    """
+    rows = torch.arange(step.shape[0])
+    world = rollout["next", "world"]
+    position, velocity = world["position"][rows, step], world["velocity"][rows, step]     # [B, A, 2]
+    radius = world["radius"][rows, step]
+    offset = position[:, :-1] - position[:, -1:]                                           # [B, H, 2] robot → human
+    distance = offset.norm(dim=-1)
+    nearest = (distance - radius[:, :-1]).argmin(-1)                                       # [B]
+    direction = offset[rows, nearest] / distance[rows, nearest].clamp_min(1e-9).unsqueeze(-1)
+    robot = (velocity[:, -1] * direction).sum(-1)
+    human = -(velocity[rows, nearest] * direction).sum(-1)
+    return robot, human
+
+
 def route_offset(rollout, step: torch.Tensor) -> torch.Tensor:
     """``[B]`` the robot's largest distance (m) from the straight line between its start and its goal over
     the steps ``0..step`` of each env's first episode.
@@ -120,6 +151,7 @@ def breakdown(name: str, scenario: str, crowd: str, envs: int, n_humans: int, to
     outcome, step, dt = ending["outcome"], ending["step"].float(), policy.recipe.env.dt
     on_wall, on_human = outcome == WALL, outcome == HUMAN
     offset = route_offset(rollout, ending["step"])
+    robot_closing, human_closing = closing_speeds(rollout, ending["step"])
     counts = torch.bincount(ending["side"][on_wall], minlength=len(SIDES)).tolist()
     return {
         "robot": name, "cell": f"{scenario}:{crowd}", "episodes": envs,
@@ -131,6 +163,10 @@ def breakdown(name: str, scenario: str, crowd: str, envs: int, n_humans: int, to
         "human_time_s": float((step[on_human].mean() + 1) * dt) if bool(on_human.any()) else float("nan"),
         **{f"offset_{key}_m": float(offset[outcome == code].mean()) if bool((outcome == code).any()) else float("nan")
            for key, code in (("goal", GOAL), ("timeout", TIMEOUT))},
+        **({"robot_closing_mps": float(robot_closing[on_human].mean()), "human_closing_mps": float(human_closing[on_human].mean()),
+            "human_faster_share": float((human_closing[on_human] > robot_closing[on_human]).float().mean())}
+           if bool(on_human.any()) else {"robot_closing_mps": float("nan"), "human_closing_mps": float("nan"),
+                                          "human_faster_share": float("nan")}),
     }
 
 
@@ -156,15 +192,17 @@ def main() -> None:
         cells.append((scenario, crowd))
     print("robot | cell | goal | human collision | wall collision | timeout | walls hit (episodes) | "
           "mean wall-hit position (x, y) [m] | "
-          "mean time of wall / human hits [s] | off the start-goal line, goal / timeout episodes [m]")
-    print("---|---|---|---|---|---|---|---|---|---")
+          "mean time of wall / human hits [s] | off the start-goal line, goal / timeout episodes [m] | "
+          "human hits: robot / human closing speed [m/s] | human hits where the human closed faster")
+    print("---|---|---|---|---|---|---|---|---|---|---|---")
     for name in args.robots:
         for scenario, crowd in cells:
             r = breakdown(name, scenario, crowd, args.envs, args.n_humans, args.touch)
             where = "–" if r["wall_xy"] is None else f"({r['wall_xy'][0]:+.2f}, {r['wall_xy'][1]:+.2f})"
             print(f"{r['robot']} | {r['cell']} | {r['goal']:.2f} | {r['human']:.2f} | {r['wall']:.2f} | "
                   f"{r['timeout']:.2f} | {r['walls_hit'] or '–'} | {where} | {_number(r['wall_time_s'], 1)} / {_number(r['human_time_s'], 1)} | "
-                  f"{_number(r['offset_goal_m'], 2)} / {_number(r['offset_timeout_m'], 2)}",
+                  f"{_number(r['offset_goal_m'], 2)} / {_number(r['offset_timeout_m'], 2)} | "
+                  f"{_number(r['robot_closing_mps'], 2)} / {_number(r['human_closing_mps'], 2)} | {_number(r['human_faster_share'], 2)}",
                   flush=True)
 
 

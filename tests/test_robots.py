@@ -231,6 +231,15 @@ def test_collision_breakdown_tells_walls_from_humans():
     rollout["next", "world", "position"] = path.unsqueeze(2)
     offset = probe.route_offset(rollout, torch.tensor([0, 1, 2, 2]))
     assert torch.allclose(offset, torch.tensor([0.0, 3.0, 3.0, 3.0]))
+    # who closed in: env 1's robot (0, 1.45) stands while the human above it (0, 2) walks down at 0.8 m/s;
+    # in env 0 the robot drives up at 0.5 m/s towards a standing human
+    velocity = torch.zeros(B, T, 2, 2)
+    velocity[1, :, 0] = torch.tensor([0.0, -0.8])
+    velocity[0, :, 1] = torch.tensor([0.0, 0.5])
+    rollout["next", "world", "position"] = position
+    rollout["next", "world", "velocity"] = velocity
+    robot, human = probe.closing_speeds(rollout, torch.tensor([0, 2, 1, 2]))
+    assert torch.allclose(robot[:2], torch.tensor([0.5, 0.0])) and torch.allclose(human[:2], torch.tensor([0.0, 0.8]))
 
 
 def test_an_untrained_robot_loads_by_name_the_same_each_time_and_refuses_a_crowd_recipe():
