@@ -103,6 +103,8 @@ def test_int_where_a_float_is_expected_becomes_a_float():
         ({"optim": {"actor_lr": "fast"}}, [], ["optim.actor_lr", "a number"]),
         ({"optim": {"actor_lr": -1.0}}, [], ["optim.actor_lr", "out of range", "> 0"]),
         ({"loss": {"gamma": 1.5}}, [], ["loss.gamma", "<= 1"]),
+        ({"robot": {"init_speed": 1.0}}, [], ["robot.init_speed", "out of range", "< 1.0"]),
+        ({"robot": {"goal_steer": -0.5}}, [], ["robot.goal_steer", ">= 0"]),
         ({"env": {"scenario": "circle_crss"}}, [], ["env.scenario", "did you mean 'circle_cross'"]),
         ({"logging": {"backends": ["csv", "tensorbord"]}}, [], ["logging.backends[1]", "tensorboard"]),
         ({"model": {"channels": [16, 0]}}, [], ["model.channels[1]", ">= 1"]),

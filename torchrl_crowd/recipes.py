@@ -71,8 +71,9 @@ class Field:
         doc: one line saying what the key holds (shown in errors and in docs).
         choices: admissible values (for ``str`` / ``str_list``), or ``None``.
         minimum: smallest admissible number (inclusive unless ``exclusive_minimum``), or ``None``.
-        maximum: largest admissible number (inclusive), or ``None``.
+        maximum: largest admissible number (inclusive unless ``exclusive_maximum``), or ``None``.
         exclusive_minimum: ``minimum`` itself is not admissible.
+        exclusive_maximum: ``maximum`` itself is not admissible.
         nullable: ``null`` (``None``) is admissible.
     """
 
@@ -83,6 +84,7 @@ class Field:
     minimum: float | None = None
     maximum: float | None = None
     exclusive_minimum: bool = False
+    exclusive_maximum: bool = False
     nullable: bool = False
 
 
@@ -221,6 +223,7 @@ SCHEMA: dict[str, Any] = {
             "float", None, "normalized speed the untrained robot commands (the speed output's bias at its logit; "
             "not in DMCA or DRL-VO): null keeps 0.5, the sigmoid of the near-zero initial output (docs/robots.md); "
             "ignored with init_from", nullable=True, minimum=0.0, maximum=1.0, exclusive_minimum=True,
+            exclusive_maximum=True,
         ),
         "goal_steer": Field(
             "float", 0.0, "gain k of a steering prior in the actor, not in DMCA or DRL-VO: mean turn "
@@ -460,8 +463,11 @@ def _coerce(path: str, field: Field, value: Any) -> Any:
         if too_small:
             op = ">" if field.exclusive_minimum else ">="
             raise RecipeError(f"{path}: {out!r} is out of range; Fix: set {path} {op} {field.minimum} ({field.doc}).")
-    if field.maximum is not None and isinstance(out, (int, float)) and out > field.maximum:
-        raise RecipeError(f"{path}: {out!r} is out of range; Fix: set {path} <= {field.maximum} ({field.doc}).")
+    if field.maximum is not None and isinstance(out, (int, float)):
+        too_large = out >= field.maximum if field.exclusive_maximum else out > field.maximum
+        if too_large:
+            op = "<" if field.exclusive_maximum else "<="
+            raise RecipeError(f"{path}: {out!r} is out of range; Fix: set {path} {op} {field.maximum} ({field.doc}).")
     return out
 
 

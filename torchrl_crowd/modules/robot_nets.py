@@ -329,6 +329,9 @@ class _GaussianActor(_FlatInputNet):
             raise ValueError(f"{type(self).__name__}: goal_steer must be a finite gain >= 0 (0: no steering prior), "
                              f"got {goal_steer!r}.")
         self.goal_steer = float(goal_steer)
+        names = list(self.layout)
+        goal_key = "goal" if "goal" in self.layout else "subgoal"
+        self._goal_column = sum(math.prod(self.layout[name]) for name in names[: names.index(goal_key)])
         if init_speed is not None and (isinstance(init_speed, bool) or not isinstance(init_speed, (int, float))
                                        or not 0.0 < init_speed < 1.0):
             raise ValueError(f"{type(self).__name__}: init_speed must be a normalized speed in (0, 1) (None: 0.5), "
@@ -344,8 +347,12 @@ class _GaussianActor(_FlatInputNet):
         self.log_std = nn.Parameter(torch.tensor([float(v) for v in values], device=device).expand(2).clone())
 
     def _goal_heading(self, flat: torch.Tensor) -> torch.Tensor:
-        """``[N, D]`` flat input → ``[N, 1]`` bearing of the goal in the robot frame (rad, + = left)."""
-        raise NotImplementedError
+        """``[N, D]`` flat input → ``[N, 1]`` bearing of the goal in the robot frame (rad, + = left): DMCA's
+        ``h_g`` itself, DRL-VO's sub-goal angle."""
+        goal = flat[:, self._goal_column : self._goal_column + 2]
+        if "goal" in self.layout:  # (d_g, h_g)
+            return goal[:, 1:2]
+        return torch.atan2(goal[:, 1:2], goal[:, 0:1])  # the sub-goal (x, y)
 
     def _loc_rows(self, flat: torch.Tensor) -> torch.Tensor:
         raw = self.mean_head(self.mlp(self.tower(flat)))
@@ -495,11 +502,7 @@ class DMCAActor(_GaussianActor):
         self.tower = _DMCATower(n_rays, n_stack, max_range, channels, kernels, strides, fc_dim, hidden, device, "DMCAActor")
         self.layout = self.tower.layout
         self.input_dim = sum(math.prod(s) for s in self.layout.values())
-        self._heading_column = math.prod(self.layout["scan_stack"]) + 1
         self._build_head(self.tower.out_dim, (), init_log_std, goal_steer, init_speed, device)
-
-    def _goal_heading(self, flat: torch.Tensor) -> torch.Tensor:
-        return flat[:, self._heading_column : self._heading_column + 1]
 
 
 class DMCACritic(_ValueCritic):
@@ -782,10 +785,6 @@ class DRLVOActor(_GaussianActor):
         self.layout = self.tower.layout
         self.input_dim = sum(math.prod(s) for s in self.layout.values())
         self._build_head(self.tower.out_dim, hidden, init_log_std, goal_steer, init_speed, device)
-
-    def _goal_heading(self, flat: torch.Tensor) -> torch.Tensor:
-        subgoal = flat[:, -2:]
-        return torch.atan2(subgoal[:, 1:2], subgoal[:, 0:1])
 
 
 class DRLVOCritic(_ValueCritic):

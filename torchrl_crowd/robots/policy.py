@@ -77,7 +77,8 @@ class RobotPolicy(TensorDictModuleBase):
         """A robot recipe's networks as training starts them (drawn under torch seed ``seed``), before any update.
 
         The initial mean head is near zero, so with deterministic actions this robot drives straight ahead at
-        half its preferred speed, or turns towards its goal when the recipe sets ``robot.goal_steer`` > 0.
+        half its preferred speed (``robot.init_speed`` when the recipe sets it), and turns towards its goal when
+        the recipe sets ``robot.goal_steer`` > 0. The caller's random streams are left as they were.
 
         Raises:
             ValueError: the recipe trains the crowd (``run.learner`` is not ``robot``).
@@ -89,12 +90,10 @@ class RobotPolicy(TensorDictModuleBase):
         if loaded.run.learner != "robot":
             raise ValueError(f"RobotPolicy.untrained: {str(recipe)!r} trains the {loaded.run.learner!r} group. Fix: name "
                              "a robot recipe (run.learner: robot), e.g. untrained:recipes/robot/dmca_sfm_c.yaml.")
-        rng_state = torch.random.get_rng_state()
-        try:
+        where = torch.device(device)
+        with torch.random.fork_rng(devices=[where] if where.type == "cuda" else []):
             torch.manual_seed(seed)
-            networks = RobotNetworks.from_recipe(loaded, device=device)
-        finally:
-            torch.random.set_rng_state(rng_state)
+            networks = RobotNetworks.from_recipe(loaded, device=where)
         return cls(networks, loaded, sample=sample)
 
     @staticmethod
