@@ -161,14 +161,11 @@ def test_an_untrained_robot_with_the_steering_prior_turns_round_to_its_goal():
     """Position level: started facing up to 90° away from its goal, the prior alone brings the robot there."""
     import math
 
-    from torchrl_crowd.robots.networks import RobotNetworks
     from torchrl_crowd.scenarios import HeadingJitter, get
 
     outcomes = {}
     for gain in (0.0, 1.0):
-        recipe = load_recipe(RECIPE, ["env.n_rays=64", f"robot.goal_steer={gain}"])
-        torch.manual_seed(0)
-        policy = RobotPolicy(RobotNetworks.from_recipe(recipe), recipe)
+        policy = RobotPolicy.untrained(load_recipe(RECIPE, ["env.n_rays=64", f"robot.goal_steer={gain}"]))
         env = make_robot_env(HeadingJitter(get("square_cross"), math.pi / 2, agents="robot"), "orca", n_humans=1,
                              num_envs=16, n_rays=64, seed=0)
         with torch.no_grad():

@@ -73,8 +73,10 @@ class RobotPolicy(TensorDictModuleBase):
         return cls(networks, recipe, sample=sample)
 
     @classmethod
-    def untrained(cls, recipe: str | os.PathLike, device: Any = "cpu", sample: bool = False, seed: int = 0) -> "RobotPolicy":
+    def untrained(cls, recipe, device: Any = "cpu", sample: bool = False, seed: int = 0) -> "RobotPolicy":
         """A robot recipe's networks as training starts them (drawn under torch seed ``seed``), before any update.
+
+        ``recipe`` is a recipe path or name, or a loaded :class:`~torchrl_crowd.recipes.Recipe` (overrides applied).
 
         The initial mean head is near zero, so with deterministic actions this robot drives straight ahead at
         half its preferred speed (``robot.init_speed`` when the recipe sets it), and turns towards its goal when
@@ -83,10 +85,10 @@ class RobotPolicy(TensorDictModuleBase):
         Raises:
             ValueError: the recipe trains the crowd (``run.learner`` is not ``robot``).
         """
-        from torchrl_crowd.recipes import load_recipe
+        from torchrl_crowd.recipes import Recipe, load_recipe
         from torchrl_crowd.robots.networks import RobotNetworks
 
-        loaded = load_recipe(recipe)
+        loaded = recipe if isinstance(recipe, Recipe) else load_recipe(recipe)
         if loaded.run.learner != "robot":
             raise ValueError(f"RobotPolicy.untrained: {str(recipe)!r} trains the {loaded.run.learner!r} group. Fix: name "
                              "a robot recipe (run.learner: robot), e.g. untrained:recipes/robot/dmca_sfm_c.yaml.")
