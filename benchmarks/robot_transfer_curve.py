@@ -1,10 +1,12 @@
-"""How a robot's success in its training room and in an unseen one evolve over training.
+"""How a robot's success in its training room and in unseen ones evolve over training.
 
-Evaluates the numbered checkpoints of robot runs (``RUN_DIR/checkpoints/iter_*.pt``) in Table II
-cells — square_cross among SFM-C (the training room, another crowd) and circle_cross among SFM-A
-(an unseen room) — and, with ``--cells``, in a validation room that is no test scenario
-(square_cross with its walls moved out), with deterministic actions; prints SR per checkpoint. Several run directories
-of one arm (training seeds) give mean ± std; several arms are compared in one figure.
+Evaluates the numbered checkpoints of robot runs (``RUN_DIR/checkpoints/iter_*.pt``) in cells of the
+Table II recipe (``recipes/eval/table2.yaml``: its 7 test scenarios and its robustness suite, by name,
+e.g. ``sc_sfm_c`` the training room among another crowd, ``cc_proposed`` circle_cross among
+Proposed(3C) with CrowdNav's south start) and in a validation room that is no test scenario
+(``walls_out_sfm_c``: square_cross with its walls moved out), with deterministic actions; prints SR
+per checkpoint. Several run directories of one arm (training seeds) give mean ± std; several arms
+are compared in one figure.
 
     python benchmarks/robot_transfer_curve.py "pi/8=runs/robot/dmca_proposed_3c_heading22-s0,runs/robot/dmca_proposed_3c_heading22-s1" \\
         --iterations 20 40 60 80 100 120 --episodes 100 --figure docs/assets/robots/transfer_curve.png
@@ -21,22 +23,32 @@ from pathlib import Path
 
 import torch
 
-#: label -> (scenario, crowd, humans): the training room, an unseen one (both Table II cells) and, as a
-#: validation room that is no test scenario, square_cross with each wall moved out by U(0, 2.5) m
-CELLS = {
-    "sc_sfm_c": ("square_cross", "sfm_c", 4),
-    "cc_sfm_a": ("circle_cross", "sfm_a", 4),
-    "walls_out_sfm_c": ("square_cross+walls_out", "sfm_c", 4),
-}
+#: the Table II recipe whose cells (``scenarios`` and ``robustness``, by ``name``) can be evaluated
+TABLE2_RECIPE = Path(__file__).resolve().parents[1] / "recipes" / "eval" / "table2.yaml"
+#: a validation room that is no test scenario: square_cross with each wall moved out by U(0, 2.5) m
+VALIDATION_CELL = "walls_out_sfm_c"
 
 
-def make_scenario(name: str):
-    """A scenario name, or ``"square_cross+walls_out"`` (:class:`~torchrl_crowd.scenarios.RoomJitter`)."""
-    if name == "square_cross+walls_out":
+def table2_cells(recipe: Path = TABLE2_RECIPE) -> dict[str, dict]:
+    """Cell name → Table II scenario entry (``scenario``, ``scenario_options``, ``crowd``, ``n_humans``)."""
+    from torchrl_crowd.eval.table2 import load_table2_recipe
+
+    table2, _ = load_table2_recipe(recipe)
+    cells = {entry["name"]: entry for entry in table2["scenarios"] + table2["robustness"]}
+    cells[VALIDATION_CELL] = {"name": VALIDATION_CELL, "scenario": "square_cross+walls_out", "crowd": "sfm_c",
+                              "n_humans": 4}
+    return cells
+
+
+def make_scenario(entry: dict):
+    """The cell's scenario: a Table II entry's, or :class:`~torchrl_crowd.scenarios.RoomJitter` for the validation room."""
+    from torchrl_crowd.scenarios import get as get_scenario
+
+    if entry["scenario"] == "square_cross+walls_out":
         from torchrl_crowd.scenarios import RoomJitter, SquareCross
 
         return RoomJitter(SquareCross(), 2.5, 0.0)
-    return name
+    return get_scenario(entry["scenario"], **entry.get("scenario_options", {}))
 
 
 def parse_arm(text: str) -> tuple[str, list[Path]]:
@@ -57,7 +69,8 @@ def main() -> None:
     parser.add_argument("--iterations", type=int, nargs="+", required=True, help="checkpoint iterations to evaluate")
     parser.add_argument("--episodes", type=int, default=100, help="episodes per cell and checkpoint")
     parser.add_argument("--num-envs", type=int, default=50)
-    parser.add_argument("--cells", nargs="+", default=["sc_sfm_c", "cc_sfm_a"], choices=list(CELLS))
+    parser.add_argument("--cells", nargs="+", default=["sc_sfm_c", "cc_sfm_a"],
+                        help=f"cells of {TABLE2_RECIPE.name} by name, or {VALIDATION_CELL}")
     parser.add_argument("--figure", type=Path, default=None, help="write SR vs iteration (mean ± std) here")
     args = parser.parse_args()
     if args.episodes < 1 or any(i < 1 for i in args.iterations):
@@ -67,7 +80,11 @@ def main() -> None:
     from torchrl_crowd.eval.table2 import _evaluate_cell  # one Table II cell: env, seeding, evaluation
     from torchrl_crowd.robots.policy import RobotPolicy
 
-    cells = [(label, *CELLS[label]) for label in args.cells]
+    known = table2_cells()
+    unknown = [label for label in args.cells if label not in known]
+    if unknown:
+        parser.error(f"--cells: unknown {unknown}; choose from {sorted(known)}")
+    cells = [(label, known[label]) for label in args.cells]
     arms = [parse_arm(text) for text in args.arms]
     for _, paths in arms:
         for path in paths:
@@ -76,7 +93,7 @@ def main() -> None:
                 raise SystemExit(f"{path}: no checkpoint for iterations {missing} (checkpoint.every / checkpoint.keep)")
 
     print(f"{args.episodes} episodes per cell, deterministic robot actions, env seed 0\n")
-    print("| arm | run | iteration | " + " | ".join(f"{label} SR [timeout]" for label, *_ in cells) + " |")
+    print("| arm | run | iteration | " + " | ".join(f"{label} SR [timeout]" for label, _ in cells) + " |")
     print("|---|---|---|" + "---|" * len(cells))
     results: dict[str, dict[str, dict[int, list[float]]]] = {}
     for label, paths in arms:
@@ -86,19 +103,20 @@ def main() -> None:
                 checkpoint = path / "checkpoints" / f"iter_{iteration:06d}.pt"
                 policy = RobotPolicy.load(checkpoint)
                 row = []
-                for cell, scenario, crowd, n_humans in cells:
-                    summary, _ = _evaluate_cell(policy, {"scenario": make_scenario(scenario), "n_humans": n_humans}, crowd,
-                                                args.num_envs, 0, "cpu", args.episodes, where=f"{checkpoint} in {cell}")
+                for cell, entry in cells:
+                    summary, _ = _evaluate_cell(policy, {"scenario": make_scenario(entry), "n_humans": entry["n_humans"]},
+                                                entry["crowd"], args.num_envs, 0, "cpu", args.episodes,
+                                                where=f"{checkpoint} in {cell}")
                     per_cell[cell].setdefault(iteration, []).append(summary.success_rate)
                     row.append(f"{summary.success_rate:.3f} [{summary.timeout_rate:.2f}]")
                 print(f"| {label} | {path.name} | {iteration} | " + " | ".join(row) + " |", flush=True)
 
     print("\nmean ± std over the runs of each arm\n")
-    print("| arm | iteration | " + " | ".join(f"{label} SR" for label, *_ in cells) + " |")
+    print("| arm | iteration | " + " | ".join(f"{label} SR" for label, _ in cells) + " |")
     print("|---|---|" + "---|" * len(cells))
     for label, per_cell in results.items():
         for iteration in args.iterations:
-            rates = [per_cell[cell][iteration] for cell, *_ in cells]
+            rates = [per_cell[cell][iteration] for cell, _ in cells]
             print(f"| {label} | {iteration} | " + " | ".join(
                 f"{statistics.fmean(v):.3f} ± {statistics.pstdev(v):.3f}" for v in rates) + " |")
     if args.figure is not None:
@@ -115,7 +133,7 @@ def plot(results, iterations, cells, path: Path) -> None:
 
     fig, axes = plt.subplots(1, len(cells), figsize=(4.2 * len(cells), 3.2), sharey=True, squeeze=False)
     axes = axes[0]
-    for axis, (cell, scenario, crowd, _) in zip(axes, cells):
+    for axis, (cell, entry) in zip(axes, cells):
         for label, per_cell in results.items():
             mean = [statistics.fmean(per_cell[cell][i]) for i in iterations]
             std = [statistics.pstdev(per_cell[cell][i]) for i in iterations]
@@ -123,8 +141,9 @@ def plot(results, iterations, cells, path: Path) -> None:
             axis.plot(iterations, mean, marker="o", label=f"{label} ({runs} run{'s' * (runs > 1)})")
             axis.fill_between(iterations, [max(m - s, 0.0) for m, s in zip(mean, std)],
                               [min(m + s, 1.0) for m, s in zip(mean, std)], alpha=0.2)  # a rate stays in [0, 1]
-        room = scenario.replace("+walls_out", " walls out U(0, 2.5) m")
-        axis.set_title(f"{room} among {crowd.upper().replace('_', '-')}", fontsize=10)
+        room = entry["scenario"].replace("+walls_out", " walls out U(0, 2.5) m")
+        crowd = entry["crowd"].split("/")[0]
+        axis.set_title(f"{cell}: {room} among {crowd.upper().replace('_', '-')}", fontsize=10)
         axis.set_xlabel("training iteration (2,048 frames each)")
         axis.set_ylim(0, 1)
         axis.grid(alpha=0.3)

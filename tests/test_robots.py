@@ -253,3 +253,17 @@ def test_an_untrained_robot_loads_by_name_the_same_each_time_and_refuses_a_crowd
     crowd = Path(__file__).resolve().parent.parent / "recipes" / "crowd" / "smoke.yaml"
     with pytest.raises(ValueError, match="trains the 'humans' group"):
         RobotPolicy.load(f"untrained:{crowd}")
+
+
+def test_transfer_curve_cells_are_the_table2_cells():
+    """The curve's cells are read from the Table II recipe, so circle_cross keeps CrowdNav's south start."""
+    from torchrl_crowd.scenarios import CircleCross, RoomJitter
+
+    probe = load_script("benchmarks/robot_transfer_curve.py")
+    cells = probe.table2_cells()
+    assert {"sc_proposed", "cc_proposed", "cc_sfm_a", "cc_any_sfm_a", probe.VALIDATION_CELL} <= set(cells)
+    south, anywhere = probe.make_scenario(cells["cc_sfm_a"]), probe.make_scenario(cells["cc_any_sfm_a"])
+    assert isinstance(south, CircleCross) and isinstance(anywhere, CircleCross)
+    assert (south.robot_start, anywhere.robot_start) == ("south", "random")
+    assert isinstance(probe.make_scenario(cells[probe.VALIDATION_CELL]), RoomJitter)
+    assert cells["cc_proposed"]["crowd"] == "proposed_3c/circle_cross" and cells["cc_proposed"]["n_humans"] == 4
