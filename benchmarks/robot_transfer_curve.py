@@ -30,25 +30,16 @@ VALIDATION_CELL = "walls_out_sfm_c"
 
 
 def table2_cells(recipe: Path = TABLE2_RECIPE) -> dict[str, dict]:
-    """Cell name → Table II scenario entry (``scenario``, ``scenario_options``, ``crowd``, ``n_humans``)."""
+    """Cell name → Table II scenario entry (``scenario``, ``scenario_options``, ``crowd``, ``n_humans``); the
+    validation room's ``scenario`` is a :class:`~torchrl_crowd.scenarios.RoomJitter` object."""
     from torchrl_crowd.eval.table2 import load_table2_recipe
+    from torchrl_crowd.scenarios import RoomJitter, SquareCross
 
     table2, _ = load_table2_recipe(recipe)
     cells = {entry["name"]: entry for entry in table2["scenarios"] + table2["robustness"]}
-    cells[VALIDATION_CELL] = {"name": VALIDATION_CELL, "scenario": "square_cross+walls_out", "crowd": "sfm_c",
-                              "n_humans": 4}
+    cells[VALIDATION_CELL] = {"name": VALIDATION_CELL, "scenario": RoomJitter(SquareCross(), 2.5, 0.0),
+                              "crowd": "sfm_c", "n_humans": 4}
     return cells
-
-
-def make_scenario(entry: dict):
-    """The cell's scenario: a Table II entry's, or :class:`~torchrl_crowd.scenarios.RoomJitter` for the validation room."""
-    from torchrl_crowd.scenarios import get as get_scenario
-
-    if entry["scenario"] == "square_cross+walls_out":
-        from torchrl_crowd.scenarios import RoomJitter, SquareCross
-
-        return RoomJitter(SquareCross(), 2.5, 0.0)
-    return get_scenario(entry["scenario"], **entry.get("scenario_options", {}))
 
 
 def parse_arm(text: str) -> tuple[str, list[Path]]:
@@ -104,8 +95,7 @@ def main() -> None:
                 policy = RobotPolicy.load(checkpoint)
                 row = []
                 for cell, entry in cells:
-                    summary, _ = _evaluate_cell(policy, {"scenario": make_scenario(entry), "n_humans": entry["n_humans"]},
-                                                entry["crowd"], args.num_envs, 0, "cpu", args.episodes,
+                    summary, _ = _evaluate_cell(policy, entry, entry["crowd"], args.num_envs, 0, "cpu", args.episodes,
                                                 where=f"{checkpoint} in {cell}")
                     per_cell[cell].setdefault(iteration, []).append(summary.success_rate)
                     row.append(f"{summary.success_rate:.3f} [{summary.timeout_rate:.2f}]")
@@ -141,9 +131,8 @@ def plot(results, iterations, cells, path: Path) -> None:
             axis.plot(iterations, mean, marker="o", label=f"{label} ({runs} run{'s' * (runs > 1)})")
             axis.fill_between(iterations, [max(m - s, 0.0) for m, s in zip(mean, std)],
                               [min(m + s, 1.0) for m, s in zip(mean, std)], alpha=0.2)  # a rate stays in [0, 1]
-        room = entry["scenario"].replace("+walls_out", " walls out U(0, 2.5) m")
         crowd = entry["crowd"].split("/")[0]
-        axis.set_title(f"{cell}: {room} among {crowd.upper().replace('_', '-')}", fontsize=10)
+        axis.set_title(f"{cell} among {crowd.upper().replace('_', '-')}", fontsize=10)
         axis.set_xlabel("training iteration (2,048 frames each)")
         axis.set_ylim(0, 1)
         axis.grid(alpha=0.3)

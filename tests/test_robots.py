@@ -257,13 +257,14 @@ def test_an_untrained_robot_loads_by_name_the_same_each_time_and_refuses_a_crowd
 
 def test_transfer_curve_cells_are_the_table2_cells():
     """The curve's cells are read from the Table II recipe, so circle_cross keeps CrowdNav's south start."""
+    from torchrl_crowd.eval.table2 import cell_scenario
     from torchrl_crowd.scenarios import CircleCross, RoomJitter
 
     probe = load_script("benchmarks/robot_transfer_curve.py")
     cells = probe.table2_cells()
     assert {"sc_proposed", "cc_proposed", "cc_sfm_a", "cc_any_sfm_a", probe.VALIDATION_CELL} <= set(cells)
-    south, anywhere = probe.make_scenario(cells["cc_sfm_a"]), probe.make_scenario(cells["cc_any_sfm_a"])
+    south, anywhere = cell_scenario(cells["cc_sfm_a"]), cell_scenario(cells["cc_any_sfm_a"])
     assert isinstance(south, CircleCross) and isinstance(anywhere, CircleCross)
     assert (south.robot_start, anywhere.robot_start) == ("south", "random")
-    assert isinstance(probe.make_scenario(cells[probe.VALIDATION_CELL]), RoomJitter)
+    assert isinstance(cell_scenario(cells[probe.VALIDATION_CELL]), RoomJitter)
     assert cells["cc_proposed"]["crowd"] == "proposed_3c/circle_cross" and cells["cc_proposed"]["n_humans"] == 4

@@ -576,13 +576,19 @@ def evaluate_robots(
                         seed=seed, references=references, seconds=time.perf_counter() - started)
 
 
+def cell_scenario(entry: Mapping[str, Any]):
+    """The scenario of a Table II entry: its ``scenario`` (a name, or a Scenario object) built with its
+    ``scenario_options``."""
+    from torchrl_crowd.scenarios import get as get_scenario
+
+    return get_scenario(entry["scenario"], **entry.get("scenario_options", {}))
+
+
 def _evaluate_cell(policy, entry: Mapping[str, Any], crowd, num_envs: int, seed: int, device, episodes: int,
                    where: str) -> tuple[NavigationSummary, float]:
     """One (robot, seed, scenario) of Table II: ``(summary, seconds)``; runs in this or a worker process."""
-    from torchrl_crowd.scenarios import get as get_scenario
-
     tic = time.perf_counter()
-    scenario = get_scenario(entry["scenario"], **entry.get("scenario_options", {}))
+    scenario = cell_scenario(entry)
     try:
         env = policy.make_env(scenario=scenario, crowd=crowd, n_humans=entry["n_humans"], num_envs=num_envs,
                               seed=seed, device=device)
