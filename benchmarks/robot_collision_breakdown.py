@@ -10,7 +10,8 @@ between its start and its goal (the largest distance before the episode ends, me
 that reached the goal and over those that timed out: a robot that follows the walls to its goal strays
 by about the room's half-width), and, for the collisions with a human, who closed in (the robot's and
 the human's speed towards each other at the collision, and the share of those collisions where the
-human's was the larger)::
+human's was the larger) and where the hit human came from (the share that started left of the robot's
+start-goal line, the distance between the two starts, the human's own speed at the collision)::
 
     python benchmarks/robot_collision_breakdown.py dmca/proposed_3c runs/robot/dmca_sfm_c-s1/checkpoints/iter_000060.pt
 
@@ -86,13 +87,29 @@ def classify_endings(rollout, touch: float) -> dict[str, torch.Tensor]:
     return {"outcome": outcome, "step": step, "side": torch.where(on_wall, side, -1), "position": robot[:, 0]}
 
 
+def nearest_human(rollout, step: torch.Tensor) -> torch.Tensor:
+    """``[B]`` index of the human whose disc is nearest the robot's at each episode's ending step.
+
+    Args:
+        rollout: ``[B, T]`` TensorDict with ``("next", "world", "position")`` ``[B, T, A, 2]`` and
+            ``("next", "world", "radius")`` ``[B, T, A]``, the robot the last of the ``A`` agents.
+        step: ``[B]`` index of each episode's ending step (:func:`classify_endings`).
+    """
+    rows = torch.arange(step.shape[0])
+    world = rollout["next", "world"]
+    position, radius = world["position"][rows, step], world["radius"][rows, step]       # [B, A, 2], [B, A]
+    distance = (position[:, :-1] - position[:, -1:]).norm(dim=-1)
+    return (distance - radius[:, :-1]).argmin(-1)
+
+
 def closing_speeds(rollout, step: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Who closed in: at each ending step, the speeds (m/s) at which the robot and its nearest human moved
     towards each other.
 
     With ``n`` the unit vector from the robot to the nearest human (gap between the discs),
     ``robot = v_robot · n`` and ``human = -v_human · n``; a human that walked into a standing robot gives
-    ``robot ≈ 0, human > 0``.
+    ``robot ≈ 0, human > 0``. A human crossing the robot's way side-on gives ``human ≈ 0`` however fast it
+    walks (its speed is :func:`hit_human_start`'s ``speed``).
 
     Args:
         rollout: ``[B, T]`` TensorDict with ``("next", "world", "position" | "velocity")`` ``[B, T, A, 2]`` and
@@ -105,14 +122,35 @@ def closing_speeds(rollout, step: torch.Tensor) -> tuple[torch.Tensor, torch.Ten
     rows = torch.arange(step.shape[0])
     world = rollout["next", "world"]
     position, velocity = world["position"][rows, step], world["velocity"][rows, step]     # [B, A, 2]
-    radius = world["radius"][rows, step]
-    offset = position[:, :-1] - position[:, -1:]                                           # [B, H, 2] robot → human
-    distance = offset.norm(dim=-1)
-    nearest = (distance - radius[:, :-1]).argmin(-1)                                       # [B]
-    direction = offset[rows, nearest] / distance[rows, nearest].clamp_min(1e-9).unsqueeze(-1)
+    nearest = nearest_human(rollout, step)
+    offset = position[rows, nearest] - position[:, -1]                                     # [B, 2] robot → human
+    direction = offset / offset.norm(dim=-1, keepdim=True).clamp_min(1e-9)
     robot = (velocity[:, -1] * direction).sum(-1)
     human = -(velocity[rows, nearest] * direction).sum(-1)
     return robot, human
+
+
+def hit_human_start(rollout, step: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Where the nearest human at each ending step came from, and how fast it walked then.
+
+    Args:
+        rollout: ``[B, T]`` TensorDict with ``("world", "position" | "goal")`` ``[B, T, A, 2]`` and
+            ``("next", "world", "position" | "velocity" | "radius")``, the robot the last of the ``A`` agents.
+        step: ``[B]`` index of each episode's ending step (:func:`classify_endings`).
+
+    Returns:
+        ``left`` [B] (bool: the human started left of the robot's start-goal line, looking from the start
+        towards the goal), ``start_distance`` [B] (m, between the two starts) and ``speed`` [B] (m/s, the
+        human's at the ending step).
+    """
+    rows = torch.arange(step.shape[0])
+    nearest = nearest_human(rollout, step)
+    start, goal = rollout["world", "position"][:, 0], rollout["world", "goal"][:, 0, -1]   # [B, A, 2], [B, 2]
+    along = goal - start[:, -1]
+    offset = start[rows, nearest] - start[:, -1]
+    left = along[:, 0] * offset[:, 1] - along[:, 1] * offset[:, 0] > 0
+    speed = rollout["next", "world", "velocity"][rows, step, nearest].norm(dim=-1)
+    return {"left": left, "start_distance": offset.norm(dim=-1), "speed": speed}
 
 
 def route_offset(rollout, step: torch.Tensor) -> torch.Tensor:
@@ -152,6 +190,7 @@ def breakdown(name: str, scenario: str, crowd: str, envs: int, n_humans: int, to
     on_wall, on_human = outcome == WALL, outcome == HUMAN
     offset = route_offset(rollout, ending["step"])
     robot_closing, human_closing = closing_speeds(rollout, ending["step"])
+    hit_start = hit_human_start(rollout, ending["step"])
     counts = torch.bincount(ending["side"][on_wall], minlength=len(SIDES)).tolist()
     return {
         "robot": name, "cell": f"{scenario}:{crowd}", "episodes": envs,
@@ -164,9 +203,13 @@ def breakdown(name: str, scenario: str, crowd: str, envs: int, n_humans: int, to
         **{f"offset_{key}_m": float(offset[outcome == code].mean()) if bool((outcome == code).any()) else float("nan")
            for key, code in (("goal", GOAL), ("timeout", TIMEOUT))},
         **({"robot_closing_mps": float(robot_closing[on_human].mean()), "human_closing_mps": float(human_closing[on_human].mean()),
-            "human_faster_share": float((human_closing[on_human] > robot_closing[on_human]).float().mean())}
-           if bool(on_human.any()) else {"robot_closing_mps": float("nan"), "human_closing_mps": float("nan"),
-                                          "human_faster_share": float("nan")}),
+            "human_faster_share": float((human_closing[on_human] > robot_closing[on_human]).float().mean()),
+            "hit_from_left_share": float(hit_start["left"][on_human].float().mean()),
+            "hit_start_distance_m": float(hit_start["start_distance"][on_human].mean()),
+            "hit_human_speed_mps": float(hit_start["speed"][on_human].mean())}
+           if bool(on_human.any()) else {key: float("nan") for key in (
+               "robot_closing_mps", "human_closing_mps", "human_faster_share", "hit_from_left_share",
+               "hit_start_distance_m", "hit_human_speed_mps")}),
     }
 
 
@@ -193,8 +236,9 @@ def main() -> None:
     print("robot | cell | goal | human collision | wall collision | timeout | walls hit (episodes) | "
           "mean wall-hit position (x, y) [m] | "
           "mean time of wall / human hits [s] | off the start-goal line, goal / timeout episodes [m] | "
-          "human hits: robot / human closing speed [m/s] | human hits where the human closed faster")
-    print("---|---|---|---|---|---|---|---|---|---|---|---")
+          "human hits: robot / human closing speed [m/s] | human hits where the human closed faster | "
+          "human hits by a human that started left of the robot's line | hit human: start distance [m] / speed [m/s]")
+    print("---|---|---|---|---|---|---|---|---|---|---|---|---|---")
     for name in args.robots:
         for scenario, crowd in cells:
             r = breakdown(name, scenario, crowd, args.envs, args.n_humans, args.touch)
@@ -202,7 +246,8 @@ def main() -> None:
             print(f"{r['robot']} | {r['cell']} | {r['goal']:.2f} | {r['human']:.2f} | {r['wall']:.2f} | "
                   f"{r['timeout']:.2f} | {r['walls_hit'] or '–'} | {where} | {_number(r['wall_time_s'], 1)} / {_number(r['human_time_s'], 1)} | "
                   f"{_number(r['offset_goal_m'], 2)} / {_number(r['offset_timeout_m'], 2)} | "
-                  f"{_number(r['robot_closing_mps'], 2)} / {_number(r['human_closing_mps'], 2)} | {_number(r['human_faster_share'], 2)}",
+                  f"{_number(r['robot_closing_mps'], 2)} / {_number(r['human_closing_mps'], 2)} | {_number(r['human_faster_share'], 2)} | "
+                  f"{_number(r['hit_from_left_share'], 2)} | {_number(r['hit_start_distance_m'], 2)} / {_number(r['hit_human_speed_mps'], 2)}",
                   flush=True)
 
 

@@ -237,6 +237,15 @@ def test_collision_breakdown_tells_walls_from_humans():
     rollout["next", "world", "velocity"] = velocity
     robot, human = probe.closing_speeds(rollout, torch.tensor([0, 2, 1, 2]))
     assert torch.allclose(robot[:2], torch.tensor([0.5, 0.0])) and torch.allclose(human[:2], torch.tensor([0.0, 0.8]))
+    # where the hit human came from: it starts at (0, 2); the robot from (0, -3) to (0, 3) has it on its line,
+    # from (1, -3) to (1, 3) on its left, from (-1, -3) to (-1, 3) on its right
+    rollout["world", "position"] = torch.stack((torch.tensor([0.0, 2.0]).expand(B, T, 2),
+                                                torch.tensor([[1.0, -3.0], [-1.0, -3.0], [1.0, -3.0], [1.0, -3.0]]).unsqueeze(1).expand(B, T, 2)), 2)
+    rollout["world", "goal"] = rollout["world", "position"] + torch.tensor([0.0, 6.0])
+    start = probe.hit_human_start(rollout, torch.tensor([0, 2, 1, 2]))
+    assert start["left"].tolist() == [True, False, True, True]
+    assert torch.allclose(start["start_distance"], torch.tensor([26.0, 26.0, 26.0, 26.0]).sqrt())
+    assert torch.allclose(start["speed"], torch.tensor([0.0, 0.8, 0.0, 0.0]))
 
 
 def test_an_untrained_robot_loads_by_name_the_same_each_time_and_refuses_a_crowd_recipe():

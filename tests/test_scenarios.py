@@ -87,6 +87,28 @@ def test_square_cross_line_goals_span_the_top_goal_line_and_keep_the_rest():
         SquareCross(robot_goals="corner")
 
 
+def test_square_cross_dealt_robot_neighbours_start_humans_beside_the_robot():
+    kept, dealt = SquareCross(), SquareCross(robot_neighbours="dealt")
+    assert (kept.capacity(True), dealt.capacity(True)) == (9, 11)
+    # the left side's lower slot: 1.3 m in front of the robot's start, crossing its way to the east
+    beside = lambda eps: ((eps.start[:, :4, 0] < -1.0) & (eps.start[:, :4, 1] < -0.5)).any(-1)  # noqa: E731
+    at_start = lambda eps: (eps.goal[:, :4] - eps.start[:, 4:]).norm(dim=-1).amin(-1)          # noqa: E731
+    kept_eps = kept.sample(512, 4, True, torch.Generator().manual_seed(0), "cpu")
+    dealt_eps = dealt.sample(512, 4, True, torch.Generator().manual_seed(0), "cpu")
+    # kept free: no human there, none walking to the robot's start
+    assert not beside(kept_eps).any() and at_start(kept_eps).min() > 1.0
+    # dealt: each in about a third of the episodes (one of the left and top sides' three slots)
+    assert 0.2 < beside(dealt_eps).float().mean() < 0.45
+    assert 0.2 < (at_start(dealt_eps) < 0.6).float().mean() < 0.45
+    assert (dealt_eps.start[:, :4] - dealt_eps.start[:, 4:]).norm(dim=-1).min() > 0.6 + 0.1
+    # still four sides, the robot's own start and goals unchanged
+    assert torch.equal(dealt_eps.start[:, 4], kept_eps.start[:, 4]) and torch.equal(dealt_eps.goal[:, 4], kept_eps.goal[:, 4])
+    scenarios.get("square_cross", robot_neighbours="dealt").check_humans(11, True)
+    assert "robot_neighbours='dealt'" in repr(dealt) and "robot_neighbours" not in repr(kept)
+    with pytest.raises(ValueError, match="unknown robot_neighbours 'near'.*dealt"):
+        SquareCross(robot_neighbours="near")
+
+
 def test_get_unknown_scenario_names_the_choices():
     with pytest.raises(ValueError, match="unknown scenario 'nope'.*circle_cross"):
         scenarios.get("nope")

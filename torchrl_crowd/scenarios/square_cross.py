@@ -19,25 +19,34 @@ class SquareCross(Scenario):
     ``robot_goals="paper"``, the paper's real-world test), or for a point drawn uniformly on the
     humans' goal line at the top, from the top-left to the top-right corner (``robot_goals="line"``:
     the goal's bearing from the start then varies over 30° instead of taking two values, so a robot
-    trained here cannot reach its goal without reading where it is); the two slots next to its start
-    and the slot whose goal is its start are then not used by humans. Goals are not obstacles, and a
-    finished agent leaves the scene by default (``on_done="leave"``).
+    trained here cannot reach its goal without reading where it is). With a robot, the bottom side's
+    left slot (0.34 m from the robot's start) is never dealt to a human; by default
+    (``robot_neighbours="kept_free"``) neither are the left side's lower slot (1.3 m to the robot's
+    left) nor the top side's left slot (whose goal is the robot's start), so no human starts near the
+    robot or walks at it from the start. ``robot_neighbours="dealt"`` deals those two slots as well:
+    a human may then start 1.3 m beside the robot and cross its path in the first seconds, or walk
+    head-on towards its start — the encounters of circle_cross's neighbouring slots, which the default
+    room never shows a robot. Goals are not obstacles, and a finished agent leaves the scene by default
+    (``on_done="leave"``).
 
     Args:
         width: room width along x (m); height: room length along y (m).
         inset: distance of the start/goal lines from the walls (m).
         position_noise: half-width of the uniform jitter of starts and goals (m).
         robot_goals: ``"paper"`` or ``"line"`` (above).
+        robot_neighbours: ``"kept_free"`` or ``"dealt"`` (above).
     """
 
     #: accepted values of ``robot_goals``
     ROBOT_GOALS = ("paper", "line")
+    #: accepted values of ``robot_neighbours``
+    ROBOT_NEIGHBOURS = ("kept_free", "dealt")
 
     name = "square_cross"
     default_humans = 4
 
     def __init__(self, width: float = 3.7, height: float = 5.6, inset: float = 0.5, position_noise: float = 0.1,
-                 robot_goals: str = "paper"):
+                 robot_goals: str = "paper", robot_neighbours: str = "kept_free"):
         if width < 2.5 or height < 2.5:
             raise ValueError(f"SquareCross needs width and height >= 2.5 m for its slots, got {width} × {height}")
         if not (0.35 <= inset < min(width, height) / 4) or position_noise < 0 or position_noise > 0.15:
@@ -46,8 +55,12 @@ class SquareCross(Scenario):
             raise ValueError(f"SquareCross: unknown robot_goals {robot_goals!r}; choose one of {list(self.ROBOT_GOALS)} "
                              "('paper': the top-right corner or the middle of the top wall, 'line': anywhere on the "
                              "top goal line)")
+        if robot_neighbours not in self.ROBOT_NEIGHBOURS:
+            raise ValueError(f"SquareCross: unknown robot_neighbours {robot_neighbours!r}; choose one of "
+                             f"{list(self.ROBOT_NEIGHBOURS)} ('kept_free': no human starts next to the robot or walks "
+                             "to its start, 'dealt': those two slots are dealt to humans too)")
         self.width, self.height, self.inset, self.position_noise = width, height, inset, position_noise
-        self.robot_goals = robot_goals
+        self.robot_goals, self.robot_neighbours = robot_goals, robot_neighbours
         self.extent = (width / 2, height / 2)
         hx, hy = width / 2 - inset, height / 2 - inset
         lat_x = [-0.75 * hx, 0.0, 0.75 * hx]
@@ -57,19 +70,21 @@ class SquareCross(Scenario):
         goals = [[(x, hy) for x in lat_x], [(-hx, y) for y in lat_y], [(x, -hy) for x in lat_x], [(hx, y) for y in lat_y]]
         self._slot_start = torch.tensor(starts)
         self._slot_goal = torch.tensor(goals)
-        # with a robot: the slots next to its bottom-left start (bottom side's left slot, left side's
-        # lower slot) and the slot whose goal lies there (top side's left slot) are not dealt
+        # with a robot: the bottom side's left slot (on the robot's start) is never dealt; with
+        # robot_neighbours="kept_free" neither are the left side's lower slot (next to the start) and the
+        # top side's left slot (whose goal is the start)
         self._robot_blocked = torch.zeros(4, 3, dtype=torch.bool)
         self._robot_blocked[0, 0] = True
-        self._robot_blocked[3, 0] = True
-        self._robot_blocked[2, 0] = True
+        if robot_neighbours == "kept_free":
+            self._robot_blocked[3, 0] = True
+            self._robot_blocked[2, 0] = True
         self._robot_start = (-hx, -hy)
         self._robot_goals = torch.tensor([(hx, hy), (0.0, hy + 0.5 * inset - 0.05)])
         self._goal_line = (hx, hy)  # robot_goals="line": x in [-hx, hx] at y = hy
-        self.max_humans = 12 - 3  # with the robot three slots are blocked
+        self.max_humans = 12 - int(self._robot_blocked.sum())  # with the robot
 
     def capacity(self, robot: bool) -> int:
-        return 9 if robot else 12
+        return self.max_humans if robot else 12
 
     def start_clearance(self, robot: bool) -> tuple[float, float]:
         """The smallest distance between two usable start slots (and the robot's start), less the
@@ -119,4 +134,5 @@ class SquareCross(Scenario):
 
     def __repr__(self) -> str:
         goals = "" if self.robot_goals == "paper" else f", robot_goals={self.robot_goals!r}"
-        return f"SquareCross(width={self.width}, height={self.height}{goals})"
+        neighbours = "" if self.robot_neighbours == "kept_free" else f", robot_neighbours={self.robot_neighbours!r}"
+        return f"SquareCross(width={self.width}, height={self.height}{goals}{neighbours})"

@@ -1,0 +1,15 @@
+# DMCA among Proposed(3C) humans in square_cross with the steering prior and sigma 0.61 of
+# dmca_proposed_3c_steer_explore.yaml, in a room whose slots next to the robot's start are dealt to humans
+# too (SquareCross(robot_neighbours="dealt")): a human may start 1.3 m in front of the robot and cross its
+# way in the first seconds, or walk head-on towards its start. The default room keeps those slots free, so
+# a robot trained there never meets the early crossings of circle_cross's neighbouring slots, where the
+# sigma 0.61 robots collide (docs/robots.md § "Humans next to the robot's start"). Not in the paper,
+# whose room this otherwise is; the paper's reward and protocol.
+#   torchrl-crowd train recipes/robot/dmca_proposed_3c_steer_neighbours.yaml run.seed=S run.max_iterations=60
+base: dmca_proposed_3c_steer_explore.yaml
+run:
+  name: dmca_proposed_3c_steer_neighbours
+env:
+  kwargs:
+    scenario_kwargs:
+      robot_neighbours: dealt
