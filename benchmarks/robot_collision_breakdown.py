@@ -171,8 +171,9 @@ def route_offset(rollout, step: torch.Tensor) -> torch.Tensor:
     return torch.where(inside, offset, torch.zeros_like(offset)).amax(-1)
 
 
-def breakdown(name: str, scenario: str, crowd: str, envs: int, n_humans: int, touch: float) -> dict:
-    """Outcome shares and where the collisions happened, for one robot in one cell."""
+def rollout_cell(name: str, scenario: str, crowd: str, envs: int, n_humans: int):
+    """One robot's batched rollout in one cell: ``(rollout [envs, T], dt)``, deterministic actions, env seed 0,
+    the recipe's time limit (circle_cross with CrowdNav's south start)."""
     from torchrl_crowd.robots import RobotPolicy
     from torchrl_crowd.scenarios import get as get_scenario
 
@@ -185,8 +186,15 @@ def breakdown(name: str, scenario: str, crowd: str, envs: int, n_humans: int, to
     with torch.no_grad():
         rollout = env.rollout(steps, policy, break_when_any_done=False)
     env.close()
+    return rollout, policy.recipe.env.dt
+
+
+def breakdown(name: str, scenario: str, crowd: str, rollout, dt: float, touch: float) -> dict:
+    """Outcome shares and where the collisions happened, for one robot's rollout (:func:`rollout_cell`) in one
+    cell."""
     ending = classify_endings(rollout, touch)
-    outcome, step, dt = ending["outcome"], ending["step"].float(), policy.recipe.env.dt
+    envs = ending["outcome"].shape[0]
+    outcome, step = ending["outcome"], ending["step"].float()
     on_wall, on_human = outcome == WALL, outcome == HUMAN
     offset = route_offset(rollout, ending["step"])
     robot_closing, human_closing = closing_speeds(rollout, ending["step"])
@@ -213,6 +221,45 @@ def breakdown(name: str, scenario: str, crowd: str, envs: int, n_humans: int, to
     }
 
 
+OUTCOME_WORDS = ("at the goal", "hit a human", "hit a wall", "timed out")
+
+
+def plot_episode_grid(rollouts: dict[str, object], dt: float, touch: float, episodes: int, path: str) -> list[int]:
+    """The same episodes (same starts) for each robot, one row per robot: the first ``episodes`` episodes in which
+    the first robot hit a human, each drawn up to that robot's own ending step. Returns the env indices drawn.
+
+    Args:
+        rollouts: robot label → its ``[B, T]`` rollout of one cell (:func:`rollout_cell`, same env seed).
+        dt: step length (s).
+        touch: as :func:`classify_endings`.
+        episodes: columns of the grid.
+        path: PNG to write.
+    """
+    from matplotlib.figure import Figure
+
+    from torchrl_crowd.render.episode_plot import plot_episode
+
+    endings = {label: classify_endings(rollout, touch) for label, rollout in rollouts.items()}
+    first = next(iter(endings.values()))
+    chosen = torch.nonzero(first["outcome"] == HUMAN).flatten()[:episodes].tolist()
+    if not chosen:
+        raise SystemExit("--figure: the first robot hit no human in the first cell; nothing to draw")
+    figure = Figure(figsize=(3.6 * len(chosen), 3.9 * len(rollouts)), dpi=90)
+    axes = figure.subplots(len(rollouts), len(chosen), squeeze=False)
+    for row, (label, rollout) in enumerate(rollouts.items()):
+        for column, env_index in enumerate(chosen):
+            step = int(endings[label]["step"][env_index])
+            outcome = OUTCOME_WORDS[int(endings[label]["outcome"][env_index])]
+            ax = axes[row, column]
+            plot_episode(rollout[:, : step + 1], env_index=env_index, ax=ax, title=f"{label}: {outcome}, {(step + 1) * dt:.1f} s")
+            if ax.get_legend() is not None:
+                ax.get_legend().remove()
+            ax.title.set_fontsize(9)
+    figure.tight_layout()
+    figure.savefig(path)
+    return chosen
+
+
 def _number(value: float, digits: int) -> str:
     """``value`` to ``digits`` decimals, a dash for NaN (no such episode)."""
     return "–" if value != value else f"{value:.{digits}f}"
@@ -225,6 +272,10 @@ def main() -> None:
     parser.add_argument("--envs", type=int, default=100, help="episodes per robot and cell")
     parser.add_argument("--n-humans", type=int, default=4)
     parser.add_argument("--touch", type=float, default=0.02, help="m: a collision this close to a wall is the wall's")
+    parser.add_argument("--figure", default=None, help="PNG: the first cell's episodes where the first robot hit a human, "
+                                                       "one row per robot (same starts)")
+    parser.add_argument("--figure-episodes", type=int, default=4, help="columns of --figure")
+    parser.add_argument("--labels", nargs="+", default=None, help="row labels of --figure, one per robot")
     args = parser.parse_args()
     torch.set_num_threads(1)
     cells = []
@@ -239,9 +290,16 @@ def main() -> None:
           "human hits: robot / human closing speed [m/s] | human hits where the human closed faster | "
           "human hits by a human that started left of the robot's line | hit human: start distance [m] / speed [m/s]")
     print("---|---|---|---|---|---|---|---|---|---|---|---|---|---")
-    for name in args.robots:
-        for scenario, crowd in cells:
-            r = breakdown(name, scenario, crowd, args.envs, args.n_humans, args.touch)
+    if args.labels is not None and len(args.labels) != len(args.robots):
+        parser.error(f"--labels: {len(args.labels)} labels for {len(args.robots)} robots; give one per robot")
+    labels = args.labels or args.robots
+    kept = {}
+    for name, label in zip(args.robots, labels):
+        for index, (scenario, crowd) in enumerate(cells):
+            rollout, dt = rollout_cell(name, scenario, crowd, args.envs, args.n_humans)
+            if args.figure and index == 0:
+                kept[label] = rollout
+            r = breakdown(name, scenario, crowd, rollout, dt, args.touch)
             where = "–" if r["wall_xy"] is None else f"({r['wall_xy'][0]:+.2f}, {r['wall_xy'][1]:+.2f})"
             print(f"{r['robot']} | {r['cell']} | {r['goal']:.2f} | {r['human']:.2f} | {r['wall']:.2f} | "
                   f"{r['timeout']:.2f} | {r['walls_hit'] or '–'} | {where} | {_number(r['wall_time_s'], 1)} / {_number(r['human_time_s'], 1)} | "
@@ -249,6 +307,9 @@ def main() -> None:
                   f"{_number(r['robot_closing_mps'], 2)} / {_number(r['human_closing_mps'], 2)} | {_number(r['human_faster_share'], 2)} | "
                   f"{_number(r['hit_from_left_share'], 2)} | {_number(r['hit_start_distance_m'], 2)} / {_number(r['hit_human_speed_mps'], 2)}",
                   flush=True)
+    if args.figure:
+        chosen = plot_episode_grid(kept, dt, args.touch, args.figure_episodes, args.figure)
+        print(f"wrote {args.figure}: envs {chosen} of {cells[0][0]}:{cells[0][1]}")
 
 
 if __name__ == "__main__":

@@ -75,6 +75,11 @@ def test_episode_data_poses_padding_and_collisions():
     assert data.is_robot.tolist() == [False, False, True, False]
     assert data.collided is not None and np.argwhere(data.collided).tolist() == [[5, 0]]
     assert data.dt == 0.5
+    # a robot env's rollout (the crowd driven, not learned) holds the robot's flags only: they mark the robot
+    robot_only = make_rollout()
+    del robot_only["next", "humans"]
+    robot_only["next", "robot", "info", "collided"][:, 6] = True
+    assert np.argwhere(episode_data(robot_only, env_index=1).collided).tolist() == [[7, 2]]
     single = episode_data(make_rollout()[0])
     np.testing.assert_allclose(single.position, data.position)
 

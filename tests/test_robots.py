@@ -196,7 +196,7 @@ def test_goal_sensitivity_probe_measures_the_turn_response_to_the_goal_direction
     assert set(measured) == {"slope_mean", "slope_std", "omega_mean"} and abs(measured["slope_mean"]) <= 1.0
 
 
-def test_collision_breakdown_tells_walls_from_humans():
+def test_collision_breakdown_tells_walls_from_humans(tmp_path):
     """Four hand-made episodes: at the goal, into a human, into the west wall, still going."""
     from tensordict import TensorDict
 
@@ -246,6 +246,18 @@ def test_collision_breakdown_tells_walls_from_humans():
     assert start["left"].tolist() == [True, False, True, True]
     assert torch.allclose(start["start_distance"], torch.tensor([26.0, 26.0, 26.0, 26.0]).sqrt())
     assert torch.allclose(start["speed"], torch.tensor([0.0, 0.8, 0.0, 0.0]))
+    # the figure: the episodes where the first robot hit a human (env 1 only), one row per robot
+    for world in (rollout["world"], rollout["next", "world"]):
+        world.update({"radius": torch.full((B, T, 2), 0.3), "walls": walls.expand(B, T, 4, 2, 2),
+                      "active": torch.ones(B, T, 2, dtype=torch.bool),
+                      "is_robot": torch.tensor([False, True]).expand(B, T, 2)})
+    rollout["world", "position"] = position
+    rollout["next", "world", "goal"] = rollout["world", "goal"]
+    assert probe.plot_episode_grid({"one": rollout, "two": rollout}, 0.1, 0.02, 3, tmp_path / "grid.png") == [1]
+    assert (tmp_path / "grid.png").stat().st_size > 10_000
+    rollout["next", "robot", "info", "collided"] = torch.zeros_like(collided)
+    with pytest.raises(SystemExit, match="hit no human"):
+        probe.plot_episode_grid({"one": rollout}, 0.1, 0.02, 3, tmp_path / "none.png")
 
 
 def test_an_untrained_robot_loads_by_name_the_same_each_time_and_refuses_a_crowd_recipe():

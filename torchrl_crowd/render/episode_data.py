@@ -127,15 +127,18 @@ def episode_data(rollout, env_index: int = 0) -> EpisodeData:
         raise ValueError("('world', 'position') holds NaN/inf values; the rollout is corrupt")
     heading = _to_numpy(poses("heading")).astype(np.float64) if "heading" in world.keys() else None
     collided_poses = None
-    event_keys = [("next", group, "info", "collided") for group in ("humans", "robot")]
-    event_keys = [key for key in event_keys if key in episode.keys(include_nested=True)]
+    is_robot = _to_numpy(world["is_robot"][0]).astype(bool)
+    # the groups' agents in the world tensors: humans first, the robot last
+    columns = {"humans": np.nonzero(~is_robot)[0], "robot": np.nonzero(is_robot)[0]}
+    event_keys = {group: ("next", group, "info", "collided") for group in columns}
+    event_keys = {group: key for group, key in event_keys.items() if key in episode.keys(include_nested=True)}
     if event_keys:
-        # groups are stacked humans first, robot last, as in the world tensors
-        events = np.concatenate([_to_numpy(episode[key][..., 0]) for key in event_keys], axis=1)  # [T, A]
-        if events.shape[1] == position.shape[1]:
-            # a collision during step t is seen at pose t + 1
-            collided_poses = np.zeros(position.shape[:2], dtype=bool)
-            collided_poses[1 : events.shape[0] + 1] = events.astype(bool)
+        # a collision during step t is seen at pose t + 1; a robot env's rollout may hold the robot's flags only
+        collided_poses = np.zeros(position.shape[:2], dtype=bool)
+        for group, key in event_keys.items():
+            events = _to_numpy(episode[key][..., 0]).astype(bool)                         # [T, agents of the group]
+            if events.shape[1] == len(columns[group]):
+                collided_poses[1 : events.shape[0] + 1, columns[group]] = events
     active = _to_numpy(poses("active")).astype(bool)
     dt_key = ("world", "dt")
     dt = float(episode[dt_key][0].reshape(-1)[0]) if dt_key in episode.keys(include_nested=True) else 0.1
@@ -146,7 +149,7 @@ def episode_data(rollout, env_index: int = 0) -> EpisodeData:
         radius=_to_numpy(world["radius"][0]).astype(np.float64),
         walls=_to_numpy(world["walls"][0]).astype(np.float64).reshape(-1, 2, 2),
         active=active,
-        is_robot=_to_numpy(world["is_robot"][0]).astype(bool),
+        is_robot=is_robot,
         present=active.any(axis=0),
         collided=collided_poses,
         dt=dt,
