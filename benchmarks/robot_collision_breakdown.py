@@ -224,6 +224,16 @@ def breakdown(name: str, scenario: str, crowd: str, rollout, dt: float, touch: f
 OUTCOME_WORDS = ("at the goal", "hit a human", "hit a wall", "timed out")
 
 
+def short_label(name: str) -> str:
+    """A figure label for a robot name: a zoo name as it is, a checkpoint as ``RUN_DIR@FILE`` (``dmca_x-s0@iter_000060``)."""
+    from pathlib import Path
+
+    path = Path(name)
+    if path.suffix == ".pt" and path.parent.name == "checkpoints":
+        return f"{path.parent.parent.name}@{path.stem}"
+    return path.name if path.is_dir() else name
+
+
 def plot_episode_grid(rollouts: dict[str, object], dt: float, touch: float, episodes: int, path: str) -> list[int]:
     """The same episodes (same starts) for each robot, one row per robot: the first ``episodes`` episodes in which
     the first robot hit a human, each drawn up to that robot's own ending step. Returns the env indices drawn.
@@ -292,7 +302,7 @@ def main() -> None:
     print("---|---|---|---|---|---|---|---|---|---|---|---|---|---")
     if args.labels is not None and len(args.labels) != len(args.robots):
         parser.error(f"--labels: {len(args.labels)} labels for {len(args.robots)} robots; give one per robot")
-    labels = args.labels or args.robots
+    labels = args.labels or [short_label(name) for name in args.robots]
     kept = {}
     for name, label in zip(args.robots, labels):
         for index, (scenario, crowd) in enumerate(cells):

@@ -127,7 +127,7 @@ def test_robot_zoo_export_writes_a_measured_card(robot_run, tmp_path):
 def test_the_robot_zoo_ships_the_documented_policies():
     from torchrl_crowd.robots import list_robot_zoo
 
-    assert {"dmca/sfm_c", "dmca/proposed_3c"} <= set(list_robot_zoo())
+    assert {"dmca/sfm_c", "dmca/proposed_3c", "dmca/proposed_3c_neighbours"} <= set(list_robot_zoo())
 
 
 @pytest.mark.parametrize("name", __import__("torchrl_crowd.robots", fromlist=["x"]).list_robot_zoo())
@@ -253,6 +253,8 @@ def test_collision_breakdown_tells_walls_from_humans(tmp_path):
                       "is_robot": torch.tensor([False, True]).expand(B, T, 2)})
     rollout["world", "position"] = position
     rollout["next", "world", "goal"] = rollout["world", "goal"]
+    assert probe.short_label("runs/robot/dmca_x-s0/checkpoints/iter_000060.pt") == "dmca_x-s0@iter_000060"
+    assert probe.short_label("dmca/sfm_c") == "dmca/sfm_c"
     assert probe.plot_episode_grid({"one": rollout, "two": rollout}, 0.1, 0.02, 3, tmp_path / "grid.png") == [1]
     assert (tmp_path / "grid.png").stat().st_size > 10_000
     rollout["next", "robot", "info", "collided"] = torch.zeros_like(collided)
