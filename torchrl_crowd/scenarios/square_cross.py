@@ -21,13 +21,13 @@ class SquareCross(Scenario):
     the goal's bearing from the start then varies over 30° instead of taking two values, so a robot
     trained here cannot reach its goal without reading where it is). With a robot, the bottom side's
     left slot (0.34 m from the robot's start) is never dealt to a human; by default
-    (``robot_neighbours="kept_free"``) neither are the left side's lower slot (1.3 m to the robot's
-    left) nor the top side's left slot (whose goal is the robot's start), so no human starts near the
-    robot or walks at it from the start. ``robot_neighbours="dealt"`` deals those two slots as well:
-    a human may then start 1.3 m beside the robot and cross its path in the first seconds, or walk
-    head-on towards its start — the encounters of circle_cross's neighbouring slots, which the default
-    room never shows a robot. Goals are not obstacles, and a finished agent leaves the scene by default
-    (``on_done="leave"``).
+    (``robot_neighbours="kept_free"``) neither are the left side's lower slot (1.3 m ahead of the
+    robot's start, left of its way) nor the top side's left slot (whose goal is the robot's start), so
+    no human starts near the robot or walks at it from the start. ``robot_neighbours="dealt"`` deals
+    those two slots as well: a human may then start 1.3 m ahead of the robot and cross its path in the
+    first seconds, or walk head-on towards its start — the encounters of circle_cross's neighbouring
+    slots, which the default room never shows a robot. Goals are not obstacles, and a finished agent
+    leaves the scene by default (``on_done="leave"``).
 
     Args:
         width: room width along x (m); height: room length along y (m).
