@@ -10,8 +10,8 @@
 #   0.835 +- 0.060 (0.819 / 0.772 / 0.915) against 0.740 +- 0.020 in the default room (z = 16.8) and
 #   0.735 +- 0.061 for dmca_sfm_c_steer_neighbours.yaml (z = 17.7); circle_cross among Proposed(3C) 0.789,
 #   among P-RL 0.517. With run.max_iterations=120 (--resume): 0.885 +- 0.016 against 0.742 +- 0.034 for the
-#   SFM-C arm (z = 26.6); seed 0 is the shipped dmca/proposed_3c_neighbours. The best recipe measured; not the
-#   default.
+#   SFM-C arm (z = 26.6); seed 0 is the shipped dmca/proposed_3c_neighbours. With run.max_iterations=180:
+#   0.919 +- 0.027 (SR STD 0.065). The best recipe measured; not the default.
 base: dmca_proposed_3c_steer_explore.yaml
 run:
   name: dmca_proposed_3c_steer_neighbours
