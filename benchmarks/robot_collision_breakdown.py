@@ -234,13 +234,13 @@ def short_label(name: str) -> str:
     return path.name if path.is_dir() else name
 
 
-def plot_episode_grid(rollouts: dict[str, object], dt: float, touch: float, episodes: int, path: str) -> list[int]:
+def plot_episode_grid(rollouts: dict[str, tuple[object, float]], touch: float, episodes: int, path: str) -> list[int]:
     """The same episodes (same starts) for each robot, one row per robot: the first ``episodes`` episodes in which
     the first robot hit a human, each drawn up to that robot's own ending step. Returns the env indices drawn.
 
     Args:
-        rollouts: robot label → its ``[B, T]`` rollout of one cell (:func:`rollout_cell`, same env seed).
-        dt: step length (s).
+        rollouts: robot label → ``(rollout, dt)`` of :func:`rollout_cell`: its ``[B, T]`` rollout of one cell (the
+            same env seed for every robot) and its step length (s).
         touch: as :func:`classify_endings`.
         episodes: columns of the grid.
         path: PNG to write.
@@ -249,14 +249,14 @@ def plot_episode_grid(rollouts: dict[str, object], dt: float, touch: float, epis
 
     from torchrl_crowd.render.episode_plot import plot_episode
 
-    endings = {label: classify_endings(rollout, touch) for label, rollout in rollouts.items()}
+    endings = {label: classify_endings(rollout, touch) for label, (rollout, _) in rollouts.items()}
     first = next(iter(endings.values()))
     chosen = torch.nonzero(first["outcome"] == HUMAN).flatten()[:episodes].tolist()
     if not chosen:
         raise SystemExit("--figure: the first robot hit no human in the first cell; nothing to draw")
     figure = Figure(figsize=(3.6 * len(chosen), 3.9 * len(rollouts)), dpi=90)
     axes = figure.subplots(len(rollouts), len(chosen), squeeze=False)
-    for row, (label, rollout) in enumerate(rollouts.items()):
+    for row, (label, (rollout, dt)) in enumerate(rollouts.items()):
         for column, env_index in enumerate(chosen):
             step = int(endings[label]["step"][env_index])
             outcome = OUTCOME_WORDS[int(endings[label]["outcome"][env_index])]
@@ -294,21 +294,21 @@ def main() -> None:
         if not sep or not scenario or not crowd:
             parser.error(f"--cells: {cell!r} is not scenario:crowd (e.g. circle_cross:sfm_a)")
         cells.append((scenario, crowd))
+    if args.labels is not None and len(args.labels) != len(args.robots):
+        parser.error(f"--labels: {len(args.labels)} labels for {len(args.robots)} robots; give one per robot")
     print("robot | cell | goal | human collision | wall collision | timeout | walls hit (episodes) | "
           "mean wall-hit position (x, y) [m] | "
           "mean time of wall / human hits [s] | off the start-goal line, goal / timeout episodes [m] | "
           "human hits: robot / human closing speed [m/s] | human hits where the human closed faster | "
           "human hits by a human that started left of the robot's line | hit human: start distance [m] / speed [m/s]")
     print("---|---|---|---|---|---|---|---|---|---|---|---|---|---")
-    if args.labels is not None and len(args.labels) != len(args.robots):
-        parser.error(f"--labels: {len(args.labels)} labels for {len(args.robots)} robots; give one per robot")
     labels = args.labels or [short_label(name) for name in args.robots]
     kept = {}
     for name, label in zip(args.robots, labels):
         for index, (scenario, crowd) in enumerate(cells):
             rollout, dt = rollout_cell(name, scenario, crowd, args.envs, args.n_humans)
             if args.figure and index == 0:
-                kept[label] = rollout
+                kept[label] = (rollout, dt)
             r = breakdown(name, scenario, crowd, rollout, dt, args.touch)
             where = "–" if r["wall_xy"] is None else f"({r['wall_xy'][0]:+.2f}, {r['wall_xy'][1]:+.2f})"
             print(f"{r['robot']} | {r['cell']} | {r['goal']:.2f} | {r['human']:.2f} | {r['wall']:.2f} | "
@@ -318,7 +318,7 @@ def main() -> None:
                   f"{_number(r['hit_from_left_share'], 2)} | {_number(r['hit_start_distance_m'], 2)} / {_number(r['hit_human_speed_mps'], 2)}",
                   flush=True)
     if args.figure:
-        chosen = plot_episode_grid(kept, dt, args.touch, args.figure_episodes, args.figure)
+        chosen = plot_episode_grid(kept, args.touch, args.figure_episodes, args.figure)
         print(f"wrote {args.figure}: envs {chosen} of {cells[0][0]}:{cells[0][1]}")
 
 

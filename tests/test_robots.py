@@ -255,11 +255,11 @@ def test_collision_breakdown_tells_walls_from_humans(tmp_path):
     rollout["next", "world", "goal"] = rollout["world", "goal"]
     assert probe.short_label("runs/robot/dmca_x-s0/checkpoints/iter_000060.pt") == "dmca_x-s0@iter_000060"
     assert probe.short_label("dmca/sfm_c") == "dmca/sfm_c"
-    assert probe.plot_episode_grid({"one": rollout, "two": rollout}, 0.1, 0.02, 3, tmp_path / "grid.png") == [1]
+    assert probe.plot_episode_grid({"one": (rollout, 0.1), "two": (rollout, 0.1)}, 0.02, 3, tmp_path / "grid.png") == [1]
     assert (tmp_path / "grid.png").stat().st_size > 10_000
     rollout["next", "robot", "info", "collided"] = torch.zeros_like(collided)
     with pytest.raises(SystemExit, match="hit no human"):
-        probe.plot_episode_grid({"one": rollout}, 0.1, 0.02, 3, tmp_path / "none.png")
+        probe.plot_episode_grid({"one": (rollout, 0.1)}, 0.02, 3, tmp_path / "none.png")
 
 
 def test_an_untrained_robot_loads_by_name_the_same_each_time_and_refuses_a_crowd_recipe():
